@@ -1,0 +1,52 @@
+"""Every source of episodes by format name: the RoAM readers, users' files, and any gymnasium env."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+from acvg_rl.data.episode import Episode
+from acvg_rl.data.errors import DataError
+
+FORMATS = ("roam-tfrecord", "roam-raw", "npz", "png-csv", "gym")
+
+#: The embedded world, the default data source (no download).
+DEFAULT_GYM_ENV = "acvg_rl/EgoCorridor-v0"
+
+
+def iter_episodes(
+    fmt: str,
+    path: str,
+    *,
+    num_train_frames: int = 20000,
+    num_test_frames: int = 4000,
+    image_size: int = 64,
+    episode_length: int = 500,
+    seed: int = 0,
+) -> Iterator[Episode]:
+    """Episodes of format `fmt` from `path` (a folder; for "gym", an environment id).
+
+    The gym source records `num_train_frames` + `num_test_frames` frames (test on unseen layouts for the
+    embedded EgoCorridor world) with the env's scripted controller, or random actions for other envs.
+    """
+    if fmt == "gym":
+        from acvg_rl.envs.recorder import record_default_dataset, record_episodes
+
+        if path == DEFAULT_GYM_ENV:
+            return record_default_dataset(num_train_frames=num_train_frames, num_test_frames=num_test_frames,
+                                          image_size=image_size, seed=seed, episode_length=episode_length)
+        return _record_gym(record_episodes, path, num_train_frames, num_test_frames, episode_length, seed)
+    from acvg_rl.data.readers import READERS
+
+    if fmt not in READERS:
+        raise DataError(f"unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    root = Path(path)
+    if not root.exists():
+        raise DataError(f"{root}: no such folder (input of format {fmt})")
+    return READERS[fmt](root)
+
+
+def _record_gym(record_episodes, env_id: str, num_train: int, num_test: int, length: int, seed: int) -> Iterator[Episode]:
+    for split, frames, offset in (("train", num_train, 0), ("test", num_test, 1_000_000)):
+        n = max(1, -(-frames // length))
+        yield from record_episodes(env_id, None, n, length, split=split, seed=seed + offset)

@@ -1,0 +1,77 @@
+"""Replay-buffer transforms: sampled flat windows -> model inputs, and the paper's action-noise study."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import Transform
+
+
+def frames_to_float(frames: torch.Tensor) -> torch.Tensor:
+    """uint8 [..., 3, H, W] in [0, 255] -> float32 in [-1, 1] (the generator's tanh range)."""
+    return frames.to(torch.float32).div_(127.5).sub_(1.0)
+
+
+def float_to_frames(frames: torch.Tensor) -> torch.Tensor:
+    """float in [-1, 1] -> uint8 in [0, 255]."""
+    return ((frames.detach().float().clamp(-1, 1) + 1.0) * 127.5).round().to(torch.uint8)
+
+
+def flow_maps(frames: torch.Tensor, time_dim: int = 1) -> torch.Tensor:
+    """o_t = x_t - x_{t-1} along `time_dim`, the first flow zero (the paper: the scene is assumed static
+    when observation starts)."""
+    flow = torch.zeros_like(frames)
+    n = frames.shape[time_dim]
+    if n > 1:
+        flow.narrow(time_dim, 1, n - 1).copy_(frames.narrow(time_dim, 1, n - 1) - frames.narrow(time_dim, 0, n - 1))
+    return flow
+
+
+class WindowToModelInputs(Transform):
+    """Turn uint8 "frame" windows into model inputs: "frame" float32 in [-1, 1] and "flow" (the first
+    flow of each window zero).
+
+    Works on a [B, L] batch, or on the flat [B*L] batch a SliceSampler returns (its shape is kept, so
+    the replay buffer can attach its indices; call ``.reshape(-1, slice_len)`` on the sample).
+    """
+
+    def __init__(self, slice_len: int) -> None:
+        super().__init__(in_keys=["frame"], out_keys=["frame", "flow"])
+        self.slice_len = slice_len
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        frames = frames_to_float(tensordict.get("frame"))
+        if tensordict.batch_dims == 1:
+            n = frames.shape[0]
+            if n % self.slice_len:
+                raise ValueError(f"a batch of {n} steps is not a whole number of {self.slice_len}-step windows")
+            windows = frames.reshape(n // self.slice_len, self.slice_len, *frames.shape[1:])
+            flow = flow_maps(windows, time_dim=1).reshape(frames.shape)
+        else:
+            flow = flow_maps(frames, time_dim=1)
+        tensordict.set("frame", frames)
+        tensordict.set("flow", flow)
+        return tensordict
+
+    _call = forward
+
+
+class ActionNoise(Transform):
+    """Add N(0, sigma) noise to the normalized actions (the paper's sigma = 0.2 perturbation study).
+
+    Draws from its own seeded generator so a noisy evaluation is reproducible.
+    """
+
+    def __init__(self, sigma: float = 0.2, seed: int = 0, key: str = "action") -> None:
+        super().__init__(in_keys=[key], out_keys=[key])
+        self.sigma = float(sigma)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.sigma > 0:
+            action = tensordict.get(self.in_keys[0])
+            noise = torch.randn(action.shape, generator=self.generator, dtype=action.dtype) * self.sigma
+            tensordict.set(self.out_keys[0], action + noise)
+        return tensordict
+
+    _call = forward
