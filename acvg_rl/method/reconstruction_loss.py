@@ -1,0 +1,66 @@
+"""The generator's reconstruction loss: L_rec_x + L_rec_o of the paper (eqs. L_rec_x, L_rec_o)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from torchrl.objectives import LossModule
+
+
+def lp_error(pred: torch.Tensor, target: torch.Tensor, p: int = 1) -> torch.Tensor:
+    """Mean |pred - target|^p over every dim after [B, T]; returns [B, T]."""
+    return (pred - target).abs().pow(p).flatten(2).mean(-1)
+
+
+def gradient_difference(pred: torch.Tensor, target: torch.Tensor, p: int = 1) -> torch.Tensor:
+    """The gradient-difference term (Mathieu et al.; the paper's second and third sums):
+    | |x_{i,j} - x_{i-1,j}| - |x~_{i,j} - x~_{i-1,j}| |^p plus the same along j, averaged over pixels.
+    Inputs [B, T, C, H, W]; returns [B, T]."""
+    def grads(x):
+        return (x[..., 1:, :] - x[..., :-1, :]).abs(), (x[..., :, 1:] - x[..., :, :-1]).abs()
+
+    (ti, tj), (pi, pj) = grads(target), grads(pred)
+    return (ti - pi).abs().pow(p).flatten(2).mean(-1) + (tj - pj).abs().pow(p).flatten(2).mean(-1)
+
+
+class ReconstructionLoss(LossModule):
+    """L1 plus gradient-difference on the predicted frames and flow maps, summed over the horizon.
+
+    Reads a [B, T] tensordict holding the targets ("frame", "flow") and the predictions (("pred", "frame"),
+    ("pred", "flow")); returns loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl. `p_l1` and `p_gdl`
+    are the paper's exponents lambda_1 and lambda_2 (1 in the paper); the terms are averaged over batch and
+    pixels and summed over the T predicted steps.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of the targets and predictions."""
+
+        frame: NestedKey = "frame"
+        flow: NestedKey = "flow"
+        pred_frame: NestedKey = ("pred", "frame")
+        pred_flow: NestedKey = ("pred", "flow")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(self, *, p_l1: int = 1, p_gdl: int = 1, weight_l1: float = 1.0, weight_gdl: float = 1.0,
+                 weight_flow: float = 1.0) -> None:
+        super().__init__()
+        self.p_l1, self.p_gdl = p_l1, p_gdl
+        self.weight_l1, self.weight_gdl, self.weight_flow = weight_l1, weight_gdl, weight_flow
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self.tensor_keys
+        out = {}
+        for name, target_key, pred_key, w in (("frame", k.frame, k.pred_frame, 1.0),
+                                              ("flow", k.flow, k.pred_flow, self.weight_flow)):
+            target, pred = tensordict.get(target_key), tensordict.get(pred_key)
+            out[f"loss_{name}"] = w * self.weight_l1 * lp_error(pred, target, self.p_l1).mean(0).sum()
+            out[f"loss_{name}_gdl"] = w * self.weight_gdl * gradient_difference(pred, target, self.p_gdl).mean(0).sum()
+        return TensorDict(out, batch_size=[])

@@ -1,0 +1,35 @@
+"""Networks of ACVG and the compared models; `build_world_model(name)` builds any of them."""
+
+from acvg_rl.models.actor import Actor
+from acvg_rl.models.baselines import CopyLast, LinearExtrapolation
+from acvg_rl.models.blocks import Combination, ConvEncoder, Decoder, SkipFusion
+from acvg_rl.models.conv_lstm import ConvLSTM, ConvLSTMCell
+from acvg_rl.models.discriminator import Discriminator
+from acvg_rl.models.generator import FramePredictor, Generator
+from acvg_rl.models.registry import (
+    ACTION_CONDITIONED,
+    MODEL_NAMES,
+    PARAMETER_FREE,
+    build_discriminator,
+    build_world_model,
+)
+
+__all__ = [
+    "ACTION_CONDITIONED",
+    "Actor",
+    "Combination",
+    "ConvEncoder",
+    "ConvLSTM",
+    "ConvLSTMCell",
+    "CopyLast",
+    "Decoder",
+    "Discriminator",
+    "FramePredictor",
+    "Generator",
+    "LinearExtrapolation",
+    "MODEL_NAMES",
+    "PARAMETER_FREE",
+    "SkipFusion",
+    "build_discriminator",
+    "build_world_model",
+]

@@ -1,0 +1,126 @@
+"""The ACVG actor: a~_{t+1} = F_A(a_t, chi~_{t+1}) (paper eq. 14-16; official src/acpnet.py `Action_predictor`).
+
+  recurrent part   alpha_t = LSTMCell(a_t | a_{0:t-1})
+  decoder part     feature = flatten(maxpool(relu(conv3x3(chi~_{t+1}))))
+                   a~_{t+1} = MLP([alpha_t, feature])
+
+The MLP follows the official `action_decoder`: Linear widths (128, 64, 128, 32) -> m, each hidden Linear
+followed by a normalization, dropout 0.2 after the third and fourth, and no other non-linearity.
+The official code uses BatchNorm; the default here is LayerNorm so a single imagined trajectory
+(batch 1, or one env step) behaves the same as a batch.
+
+Output: unbounded (linear), as the official code. RoAM's normalized actions (v / 0.1 m/s, turn rate /
+1.8 rad/s) reach about 2.2 and 1.6, so a tanh squashed to [-1, 1] would clip real actions; set
+`action_bound` to get `action_bound * tanh(.)` instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+_NORMS = ("layer", "batch", "none")
+
+
+def _norm(kind: str, width: int) -> nn.Module:
+    return {"layer": lambda: nn.LayerNorm(width), "batch": lambda: nn.BatchNorm1d(width), "none": nn.Identity}[kind]()
+
+
+class Actor(nn.Module):
+    """Action predictor over past actions and the generator's latent.
+
+    Args:
+        action_dim: m.
+        latent_shape: (C, h, w) of chi~ (the generator's `latent_shape`); h and w even.
+        hidden: LSTMCell width (official: m, i.e. 2).
+        conv_channels: channels of the conv over chi~ (official a_filters = 32).
+        mlp_widths: hidden widths of the decoder MLP (official: 128, 64, 128, 32).
+        dropout: dropout after the 3rd and 4th hidden layers (official: 0.2).
+        norm: "layer" (default), "batch" (official) or "none".
+        action_bound: None (linear output, official) or b > 0 for b * tanh.
+    """
+
+    def __init__(
+        self,
+        action_dim: int = 2,
+        latent_shape: Sequence[int] = (128, 8, 8),
+        hidden: int | None = None,
+        conv_channels: int = 32,
+        mlp_widths: Sequence[int] = (128, 64, 128, 32),
+        dropout: float = 0.2,
+        norm: str = "layer",
+        action_bound: float | None = None,
+    ) -> None:
+        super().__init__()
+        if norm not in _NORMS:
+            raise ValueError(f"norm must be one of {_NORMS}, got {norm!r}")
+        c, h, w = (int(v) for v in latent_shape)
+        if h % 2 or w % 2:
+            raise ValueError(f"latent spatial size must be even for the 2x max-pool, got {h}x{w}")
+        self.action_dim = int(action_dim)
+        self.hidden = int(hidden) if hidden is not None else self.action_dim
+        self.action_bound = None if action_bound is None else float(action_bound)
+        self.lstm = nn.LSTMCell(self.action_dim, self.hidden)
+        self.conv = nn.Sequential(nn.Conv2d(c, conv_channels, 3, padding=1), nn.ReLU(), nn.MaxPool2d(2), nn.Flatten())
+        layers, width = [], self.hidden + conv_channels * (h // 2) * (w // 2)
+        for i, out in enumerate(mlp_widths):
+            layers += [nn.Linear(width, out)]
+            if i >= 2 and dropout > 0:
+                layers += [nn.Dropout(dropout)]
+            layers += [_norm(norm, out)]
+            width = out
+        layers += [nn.Linear(width, self.action_dim)]
+        self.mlp = nn.Sequential(*layers)
+        self._init()
+
+    def _init(self) -> None:
+        # Official: Glorot-uniform convs / LSTM inputs, N(0, 0.02) dense layers, zero biases, forget bias 1.
+        nn.init.xavier_uniform_(self.conv[0].weight)
+        nn.init.zeros_(self.conv[0].bias)
+        for m in self.mlp:
+            if isinstance(m, nn.Linear):
+                nn.init.normal_(m.weight, 0.0, 0.02)
+                nn.init.zeros_(m.bias)
+        nn.init.xavier_uniform_(self.lstm.weight_ih)
+        nn.init.orthogonal_(self.lstm.weight_hh)
+        nn.init.zeros_(self.lstm.bias_ih)
+        nn.init.zeros_(self.lstm.bias_hh)
+        with torch.no_grad():
+            self.lstm.bias_ih[self.hidden:2 * self.hidden].fill_(1.0)
+
+    state_names = ("h", "c")
+
+    def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, torch.Tensor]:
+        z = torch.zeros(batch, self.hidden, device=device, dtype=dtype)
+        return z, z.clone()
+
+    def observe(self, action: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """LSTMCell update over a past action whose successor is not predicted (the context warm-up)."""
+        return self.lstm(action, state)
+
+    def step(self, action: torch.Tensor, latent: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
+        """a_t [B, m], chi~_{t+1} [B, C, h, w], (h, c) -> (a~_{t+1} [B, m], (h, c))."""
+        h, c = self.lstm(action, state)
+        out = self.mlp(torch.cat([h, self.conv(latent)], dim=-1))
+        if self.action_bound is not None:
+            out = self.action_bound * torch.tanh(out)
+        return out, (h, c)
+
+    def forward(self, action: torch.Tensor, latent: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
+        """Flat, tensordict-friendly step; any leading batch dims. -> (a~_{t+1}, h, c)."""
+        lead = action.shape[:-1]
+        out, (h, c) = self.step(action.reshape(-1, action.shape[-1]), latent.reshape(-1, *latent.shape[-3:]),
+                                (h.reshape(-1, h.shape[-1]), c.reshape(-1, c.shape[-1])))
+        return out.reshape(*lead, -1), h.reshape(*lead, -1), c.reshape(*lead, -1)
+
+    def td_module(self, state_key: str = "actor") -> TensorDictModule:
+        """TensorDictModule: ["action", ("next", "latent"), (state_key, "h"), (state_key, "c")] ->
+        [("next", "action_pred"), ("next", state_key, "h"), ("next", state_key, "c")]."""
+        return TensorDictModule(
+            self,
+            in_keys=["action", ("next", "latent"), (state_key, "h"), (state_key, "c")],
+            out_keys=[("next", "action_pred"), ("next", state_key, "h"), ("next", state_key, "c")],
+        )

@@ -1,0 +1,219 @@
+"""The motion-content frame generator of ACVG (and, by configuration, of ACPNet, VANet and MCNet).
+
+One step t: (x_t, o_t, a_t, state) -> (x~_{t+1}, chi~_{t+1}, new state), as in the paper's section 2.1 and
+the official TF2 code (src/acpnet.py `Generator`, `motion_enc`, `content_enc`, `combination_layer`,
+`res_comb_layer`, `decoder`):
+
+  motion path   o_t -> conv stack (skips) -> pool -> [., a_t tiled]  -> ConvLSTM -> f~_t
+  content path  x_t -> the same conv stack (skips) -> pool -> x^_t
+  combination   chi~_{t+1} = F+([x^_t, f~_t])            (the latent the actor reads)
+  skip fusion   per scale: convs over [content skip, motion skip]
+  decoder       upsample chi~_{t+1}, add the fused skips, concat x_t, 1x1 conv, tanh -> x~_{t+1}
+
+Only the ConvLSTM carries state; the content path and decoder are feed-forward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from acvg_rl.models.blocks import Combination, ConvEncoder, Decoder, SkipFusion, tile_action
+from acvg_rl.models.conv_lstm import ConvLSTM
+
+ACTION_JOINS = ("bottleneck", "input")
+ACTION_PATHS = ("motion", "content", "none")
+MOTION_INPUTS = ("velocity", "acceleration")
+
+
+class FramePredictor(nn.Module):
+    """Interface of every one-step frame predictor (learned generators and parameter-free references).
+
+    Subclasses set `image_size`, `image_channels`, `action_dim`, `action_conditioned`, `latent_shape`
+    (None when there is no latent) and implement `state_names`, `init_state` and `step`.
+    """
+
+    image_size: int
+    image_channels: int
+    action_dim: int
+    action_conditioned: bool
+    latent_shape: tuple[int, int, int] | None
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, ...]:
+        raise NotImplementedError
+
+    def step(
+        self, frame: torch.Tensor, flow: torch.Tensor, action: torch.Tensor, state: tuple[torch.Tensor, ...]
+    ) -> tuple[torch.Tensor, torch.Tensor | None, tuple[torch.Tensor, ...]]:
+        """[B, 3, H, W], [B, 3, H, W], [B, m], state -> (x~_{t+1} [B, 3, H, W], chi~_{t+1} or None, state)."""
+        raise NotImplementedError
+
+    def observe(self, frame: torch.Tensor, flow: torch.Tensor, action: torch.Tensor,
+                state: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+        """Advance the state over a context step whose prediction is not needed (same state as `step`)."""
+        return self.step(frame, flow, action, state)[2]
+
+    def forward(self, frame: torch.Tensor, flow: torch.Tensor, action: torch.Tensor, *state: torch.Tensor):
+        """Flat, tensordict-friendly step; any leading batch dims.
+
+        -> (x~_{t+1}, chi~_{t+1}, *state) or (x~_{t+1}, *state) when latent_shape is None.
+        """
+        lead = frame.shape[:-3]
+        flat = lambda x, n: x.reshape(-1, *x.shape[x.dim() - n:])  # noqa: E731
+        frame, flow, action = flat(frame, 3), flat(flow, 3), flat(action, 1)
+        state = tuple(flat(s, s.dim() - len(lead)) for s in state)
+        nxt, latent, new_state = self.step(frame, flow, action, state)
+        unflat = lambda x: x.reshape(*lead, *x.shape[1:])  # noqa: E731
+        out = (unflat(nxt),) + ((unflat(latent),) if latent is not None else ())
+        return out + tuple(unflat(s) for s in new_state)
+
+    def td_module(self, state_key: str = "generator") -> TensorDictModule:
+        """TensorDictModule: ["frame", "flow", "action", (state_key, name)...] ->
+        [("next", "frame"), ("next", "latent") if any, ("next", state_key, name)...]."""
+        names = self.state_names
+        out = [("next", "frame")] + ([("next", "latent")] if self.latent_shape is not None else [])
+        return TensorDictModule(
+            self,
+            in_keys=["frame", "flow", "action", *[(state_key, n) for n in names]],
+            out_keys=out + [("next", state_key, n) for n in names],
+        )
+
+
+class _MotionPath(nn.Module):
+    """A motion encoder: conv stack over a flow-like map, optionally joined with the tiled action, then a ConvLSTM."""
+
+    def __init__(self, image_channels: int, action_channels_input: int, action_channels_bottleneck: int,
+                 widths: Sequence[int], encoder_kernels: Sequence[int], convlstm_channels: int,
+                 convlstm_layers: int, kernel_size: int, convlstm_activation: str) -> None:
+        super().__init__()
+        self.encoder = ConvEncoder(image_channels + action_channels_input, widths, encoder_kernels)
+        self.lstm = ConvLSTM(widths[-1] + action_channels_bottleneck, convlstm_channels, convlstm_layers,
+                             kernel_size, convlstm_activation)
+
+
+class Generator(FramePredictor):
+    """Motion-content generator with an optional action input (ACVG's augmented flow map [o_t, a_t]).
+
+    Args:
+        image_size: square frame side; a multiple of 2**len(widths).
+        action_dim: m, the normalized action size.
+        widths: encoder widths per scale (official: 32, 64, 128 -> a 1/8-resolution bottleneck).
+        encoder_kernels: encoder conv kernels per scale (official: 5, 5, 3).
+        kernel_size: kernel of the ConvLSTM, combination, fusion and decoder convs (official: 3).
+        convlstm_channels: ConvLSTM width (default widths[-1]; official 128).
+        convlstm_layers: stacked ConvLSTM layers (official: 1).
+        convlstm_activation: "relu" (official) or "tanh".
+        action_join: "bottleneck" (tile a_t at the bottleneck and concatenate before the ConvLSTM, as the
+            official code) or "input" (tile a_t at full resolution and concatenate to the input map).
+        action_path: "motion" (ACVG: [o_t, a_t]), "content" (ACPNet: [x_t, a_t]) or "none" (MCNet, VANet).
+        motion_inputs: ("velocity",) = o_t; ("velocity", "acceleration") adds a second motion path over
+            o_t - o_{t-1} (VANet).
+        image_channels: 3 for RGB.
+    """
+
+    def __init__(
+        self,
+        image_size: int = 64,
+        action_dim: int = 2,
+        widths: Sequence[int] = (32, 64, 128),
+        encoder_kernels: Sequence[int] = (5, 5, 3),
+        kernel_size: int = 3,
+        convlstm_channels: int | None = None,
+        convlstm_layers: int = 1,
+        convlstm_activation: str = "relu",
+        action_join: str = "bottleneck",
+        action_path: str = "motion",
+        motion_inputs: Sequence[str] = ("velocity",),
+        image_channels: int = 3,
+    ) -> None:
+        super().__init__()
+        widths = tuple(int(w) for w in widths)
+        if action_join not in ACTION_JOINS:
+            raise ValueError(f"action_join must be one of {ACTION_JOINS}, got {action_join!r}")
+        if action_path not in ACTION_PATHS:
+            raise ValueError(f"action_path must be one of {ACTION_PATHS}, got {action_path!r}")
+        motion_inputs = tuple(motion_inputs)
+        if not motion_inputs or motion_inputs[0] != "velocity" or any(m not in MOTION_INPUTS for m in motion_inputs) \
+                or len(set(motion_inputs)) != len(motion_inputs):
+            raise ValueError(f"motion_inputs must be ('velocity',) or ('velocity', 'acceleration'), got {motion_inputs}")
+        down = 2 ** len(widths)
+        if image_size % down:
+            raise ValueError(f"image_size {image_size} is not a multiple of 2**len(widths) = {down}")
+        self.image_size, self.image_channels, self.action_dim = int(image_size), int(image_channels), int(action_dim)
+        self.widths, self.action_join, self.action_path = widths, action_join, action_path
+        self.motion_inputs = motion_inputs
+        self.action_conditioned = action_path != "none"
+        self.bottleneck_size = image_size // down
+        convlstm_channels = widths[-1] if convlstm_channels is None else int(convlstm_channels)
+        self.latent_shape = (widths[-1], self.bottleneck_size, self.bottleneck_size)
+
+        def action_channels(path: str, where: str) -> int:
+            return action_dim if action_path == path and action_join == where else 0
+
+        self.motion = nn.ModuleDict({
+            name: _MotionPath(image_channels, action_channels("motion", "input"), action_channels("motion", "bottleneck"),
+                              widths, encoder_kernels, convlstm_channels, convlstm_layers, kernel_size,
+                              convlstm_activation)
+            for name in motion_inputs
+        })
+        self.content = ConvEncoder(image_channels + action_channels("content", "input"), widths, encoder_kernels)
+        n_paths = len(motion_inputs)
+        self.combination = Combination(
+            widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size)
+        self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size)
+        self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        names = tuple(f"{path}_{n}" for path, m in self.motion.items() for n in m.lstm.state_names)
+        return names + (("prev_flow",) if "acceleration" in self.motion else ())
+
+    def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, ...]:
+        s = self.bottleneck_size
+        state = tuple(t for m in self.motion.values() for t in m.lstm.init_state(batch, s, s, device, dtype))
+        if "acceleration" in self.motion:  # o_{-1} = 0, so the first acceleration is o_0 - 0
+            hw = self.image_size
+            state += (torch.zeros(batch, self.image_channels, hw, hw, device=device, dtype=dtype),)
+        return state
+
+    def _join(self, features: torch.Tensor, action: torch.Tensor, path: str, where: str) -> torch.Tensor:
+        if self.action_path == path and self.action_join == where:
+            return torch.cat([features, tile_action(action, *features.shape[-2:])], dim=1)
+        return features
+
+    def _motion(self, flow: torch.Tensor, action: torch.Tensor, state: tuple[torch.Tensor, ...]):
+        """Run every motion path; returns (ConvLSTM outputs, skips per path, new state)."""
+        inputs = {"velocity": flow}
+        if "acceleration" in self.motion:
+            inputs["acceleration"] = flow - state[-1]
+        outs, skips, new_state, i = [], [], [], 0
+        for name, path in self.motion.items():
+            n = len(path.lstm.state_names)
+            x, path_skips = path.encoder(self._join(inputs[name], action, "motion", "input"))
+            h, *s = path.lstm(self._join(x, action, "motion", "bottleneck"), *state[i:i + n])
+            outs.append(h)
+            skips.append(path_skips)
+            new_state += s
+            i += n
+        if "acceleration" in self.motion:
+            new_state.append(flow)
+        return outs, skips, tuple(new_state)
+
+    def observe(self, frame, flow, action, state):
+        # Only the motion path is recurrent: skipping content and decoder leaves the state unchanged.
+        return self._motion(flow, action, state)[2]
+
+    def step(self, frame, flow, action, state):
+        motion_out, motion_skips, new_state = self._motion(flow, action, state)
+        content, content_skips = self.content(self._join(frame, action, "content", "input"))
+        content = self._join(content, action, "content", "bottleneck")
+        latent = self.combination(torch.cat([content, *motion_out], dim=1))
+        fused = self.fusion([content_skips, *motion_skips])
+        return self.decoder(latent, fused, frame), latent, new_state

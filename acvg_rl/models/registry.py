@@ -1,0 +1,65 @@
+"""Build any compared model (and the discriminator) by name."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from acvg_rl.models.actor import Actor
+from acvg_rl.models.baselines import GENERATOR_VARIANTS, CopyLast, LinearExtrapolation
+from acvg_rl.models.discriminator import Discriminator
+from acvg_rl.models.generator import Generator
+
+if TYPE_CHECKING:
+    from acvg_rl.world_model.rollout import WorldModel
+
+MODEL_NAMES: tuple[str, ...] = ("acvg", "acvg_fa", "acpnet", "vanet", "mcnet", "copy_last", "linear")
+#: Models whose predictions depend on the actions they are given.
+ACTION_CONDITIONED: tuple[str, ...] = ("acvg", "acvg_fa", "acpnet")
+#: Models with no trainable parameter.
+PARAMETER_FREE: tuple[str, ...] = ("copy_last", "linear")
+
+GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channels", "convlstm_layers",
+                    "convlstm_activation", "action_join")
+ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
+                "actor_dropout": "dropout", "actor_norm": "norm", "actor_action_bound": "action_bound"}
+
+
+def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kwargs: Any) -> WorldModel:
+    """A `WorldModel` for one of MODEL_NAMES, defaults = the official ACVG code's.
+
+    Generator kwargs (ignored by copy_last / linear):
+      widths=(32, 64, 128), encoder_kernels=(5, 5, 3), kernel_size=3 (ConvLSTM, combination, fusion,
+      decoder), convlstm_channels=None (= widths[-1] = 128), convlstm_layers=1, convlstm_activation="relu",
+      action_join="bottleneck" | "input" (where a_t meets the motion path, or the content path for acpnet).
+    Actor kwargs (acvg only): actor_hidden=None (= action_dim, official), actor_conv_channels=32,
+      actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
+      actor_action_bound=None (linear output) or b (b * tanh).
+    Other: image_channels=3.
+    """
+    from acvg_rl.world_model.rollout import WorldModel  # here: world_model imports models
+
+    if name not in MODEL_NAMES:
+        raise ValueError(f"unknown model {name!r}; choose one of {MODEL_NAMES}")
+    unknown = set(kwargs) - set(GENERATOR_KWARGS) - set(ACTOR_KWARGS) - {"image_channels"}
+    if unknown:
+        raise TypeError(f"unknown world-model kwargs {sorted(unknown)}; generator: {GENERATOR_KWARGS}, "
+                        f"actor: {tuple(ACTOR_KWARGS)}, other: ('image_channels',)")
+    image_channels = int(kwargs.get("image_channels", 3))
+    if name == "copy_last":
+        return WorldModel(CopyLast(image_size, action_dim, image_channels))
+    if name == "linear":
+        return WorldModel(LinearExtrapolation(image_size, action_dim, image_channels))
+    gen_kwargs = {k: kwargs[k] for k in GENERATOR_KWARGS if k in kwargs}
+    generator = Generator(image_size=image_size, action_dim=action_dim, image_channels=image_channels,
+                          **GENERATOR_VARIANTS[name], **gen_kwargs)
+    actor = None
+    if name == "acvg":
+        actor_kwargs = {ACTOR_KWARGS[k]: v for k, v in kwargs.items() if k in ACTOR_KWARGS}
+        actor = Actor(action_dim=action_dim, latent_shape=generator.latent_shape, **actor_kwargs)
+    return WorldModel(generator, actor)
+
+
+def build_discriminator(image_size: int = 64, num_frames: int = 15, **kwargs: Any) -> Discriminator:
+    """The window discriminator: num_frames = K + T. kwargs: image_channels=3, widths=(32, 64, 32, 32),
+    kernel_sizes=(5, 5, 5, 3), negative_slope=0.2."""
+    return Discriminator(image_size=image_size, num_frames=num_frames, **kwargs)

@@ -1,0 +1,94 @@
+"""The pieces the training recipe assembles: device and precision, the dataset, phase lengths."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from acvg_rl.data.dataset import BuildOptions, build_dataset, read_metadata
+from acvg_rl.data.errors import DataError
+from acvg_rl.data.sources import iter_episodes
+
+
+def resolve_device(name: str) -> torch.device:
+    """"auto": CUDA (this rank's LOCAL_RANK device) when available, else the CPU."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    device = torch.device(name)
+    if device.type == "cuda" and device.index is None:
+        import os
+
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(device)
+    return device
+
+
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX tiles (bfloat16 matmuls and convolutions fast; without them, slow)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags
+
+
+def resolve_autocast(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype: bf16 where it is fast (CUDA with bf16, AMX CPUs), else None (fp32).
+
+    Measured in benchmarks/bench_precision.py: without AMX, CPU bf16 autocast is many times slower.
+    """
+    if precision == "fp32":
+        return None
+    if precision == "bf16":
+        return torch.bfloat16
+    if precision != "auto":
+        raise ValueError(f"precision must be auto, fp32 or bf16, got {precision!r}")
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
+    return torch.bfloat16 if cpu_has_amx() else None
+
+
+def build_options(data_cfg: Any, context: int, horizon: int, test_horizon: int) -> BuildOptions:
+    return BuildOptions(image_size=int(data_cfg.image_size), clip_length=int(data_cfg.clip_length),
+                        clip_gap=int(data_cfg.clip_gap), frame_stride=int(data_cfg.frame_stride),
+                        train_window=context + horizon, test_window=context + test_horizon)
+
+
+def prepare_dataset(data_cfg: Any, options: BuildOptions, seed: int = 0, progress: bool = True) -> Path:
+    """The built dataset folder for `data_cfg`, building it first if it is not there yet (once: later
+    runs load it in seconds)."""
+    root = Path(data_cfg.dataset_dir)
+    if data_cfg.format != "built" and not (root / "metadata.json").exists():
+        kwargs = {}
+        if data_cfg.format == "gym":
+            kwargs = dict(num_train_frames=int(data_cfg.num_train_frames), num_test_frames=int(data_cfg.num_test_frames),
+                          image_size=options.image_size, seed=seed)
+        episodes = iter_episodes(data_cfg.format, str(data_cfg.path), **kwargs)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore" if not progress else "default")
+            build_dataset(episodes, root, options, progress=progress)
+    metadata = read_metadata(root)
+    if metadata["image_size"] != [options.image_size, options.image_size]:
+        raise DataError(f"{root}: built at {metadata['image_size']}, but data.image_size is {options.image_size}")
+    return root
+
+
+def phase_steps(phases_cfg: Any, names: list[str], num_train_frames: int, window: int, batch_size: int,
+                world_size: int) -> dict[str, int]:
+    """Iterations of each phase: `iterations`, or `epochs` passes over the training frames
+    (one epoch = num_train_frames / window windows, split over batch_size * world_size per step)."""
+    steps = {}
+    per_epoch = max(1, math.ceil(num_train_frames / window / (batch_size * world_size)))
+    for name in names:
+        p = phases_cfg[name]
+        if p.get("iterations") is not None:
+            steps[name] = int(p["iterations"])
+        elif p.get("epochs") is not None:
+            steps[name] = int(math.ceil(float(p["epochs"]) * per_epoch))
+        else:
+            raise ValueError(f"phases.{name}: set iterations or epochs")
+    return steps

@@ -1,0 +1,223 @@
+"""The training loop over the three phases: selective freezing, checkpoints, resume, data parallelism."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+from tqdm.auto import tqdm
+
+from acvg_rl.method.action_loss import ActionLoss
+from acvg_rl.method.adversarial_loss import AdversarialLoss, margin_rule
+from acvg_rl.method.objective import ACVGObjective
+from acvg_rl.method.phases import PHASES, configure_trainable
+from acvg_rl.method.reconstruction_loss import ReconstructionLoss
+from acvg_rl.training import distributed as D
+from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint
+
+#: The terms that make up the generator's (and actor's) objective; the discriminator's are apart.
+MODEL_TERMS = ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_action")
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+@dataclass
+class TrainerConfig:
+    """What the loop needs to know (the recipe fills it from the hydra config)."""
+
+    phases: list[str]
+    steps: dict[str, int]
+    context: int = 5
+    lr: float = 1e-4
+    betas: tuple[float, float] = (0.5, 0.999)
+    grad_clip: float | None = None
+    discriminator_lr: float | None = None
+    p_l1: int = 1
+    p_gdl: int = 1
+    p_action: int = 2
+    flow_weight: float = 1.0
+    adversarial: bool = True
+    adversarial_weight: float = 1e-4
+    margin: float = 0.3
+    checkpoint_every: int = 500
+    keep_checkpoints: int = 3
+    log_every: int = 20
+    autocast_dtype: torch.dtype | None = None
+    progress: bool = True
+    extra_state: dict[str, Any] = field(default_factory=dict)  # saved in every checkpoint (e.g. the config)
+
+
+class Trainer:
+    """Runs the configured phases in order, from wherever the latest checkpoint left off.
+
+    `sample` returns one [B, K+T] training window batch (this rank's). Only rank 0 writes checkpoints
+    and logs; every rank's RNG state is checkpointed so that a resumed run draws the windows an
+    uninterrupted one would have.
+    """
+
+    def __init__(self, world_model: nn.Module, discriminator: nn.Module | None, sample: Callable[[], TensorDict],
+                 config: TrainerConfig, checkpoint_dir: str | Path, logger=None, dist: D.DistInfo = D.DistInfo(),
+                 device: torch.device = torch.device("cpu")) -> None:
+        self.world_model, self.discriminator, self.sample = world_model, discriminator, sample
+        self.config, self.checkpoint_dir, self.logger, self.dist, self.device = config, Path(checkpoint_dir), logger, dist, device
+        self.phase_index, self.step, self.global_step = 0, 0, 0
+        self.optimizers: dict[str, torch.optim.Optimizer] = {}
+        self.last_checkpoint: Path | None = None
+        self.history: list[dict[str, float]] = []  # logged rows, for the summary
+
+    # --- state -------------------------------------------------------------------------------
+    @property
+    def phase(self) -> str:
+        return self.config.phases[self.phase_index]
+
+    @property
+    def finished(self) -> bool:
+        return self.phase_index >= len(self.config.phases)
+
+    def state_dict(self) -> dict[str, Any]:
+        rng = D.gather_objects(torch.get_rng_state(), self.dist)
+        return {
+            "model": self.world_model.state_dict(),
+            "discriminator": self.discriminator.state_dict() if self.discriminator is not None else {},
+            "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
+            "phase": self.phase if not self.finished else "done",
+            "phase_index": self.phase_index,
+            "step": self.step,
+            "global_step": self.global_step,
+            "rng": rng,
+            "world_size": self.dist.world_size,
+            **self.config.extra_state,
+        }
+
+    def resume(self) -> bool:
+        """Load the latest valid checkpoint, if any (a corrupted newest one falls back to the previous)."""
+        found = load_latest_checkpoint(self.checkpoint_dir)
+        if found is None:
+            return False
+        state, path = found
+        self.world_model.load_state_dict(state["model"])
+        if self.discriminator is not None and state["discriminator"]:
+            self.discriminator.load_state_dict(state["discriminator"])
+        self.phase_index, self.step, self.global_step = state["phase_index"], state["step"], state["global_step"]
+        rng = state["rng"]
+        if len(rng) == self.dist.world_size:
+            torch.set_rng_state(rng[self.dist.rank])
+        self._pending_optimizers = state["optimizers"]
+        self.last_checkpoint = path
+        return True
+
+    def checkpoint(self) -> None:
+        state = self.state_dict()  # collective (RNG states of all ranks)
+        if self.dist.is_main:
+            self.last_checkpoint = save_checkpoint(self.checkpoint_dir, state, keep=self.config.keep_checkpoints)
+        D.barrier(self.dist)
+
+    # --- one phase ---------------------------------------------------------------------------
+    def _setup_phase(self) -> tuple[ACVGObjective, dict[str, list[nn.Parameter]]]:
+        c, phase = self.config, PHASES[self.phase]
+        params = configure_trainable(self.world_model, phase)
+        use_adv = c.adversarial and phase.adversarial and self.discriminator is not None
+        self.optimizers = {name: torch.optim.Adam(ps, lr=c.lr, betas=c.betas) for name, ps in params.items() if ps}
+        if use_adv:
+            self.discriminator.train()
+            params["discriminator"] = list(self.discriminator.parameters())
+            self.optimizers["discriminator"] = torch.optim.Adam(
+                params["discriminator"], lr=c.discriminator_lr or c.lr, betas=c.betas)
+        pending = getattr(self, "_pending_optimizers", None)
+        if pending:
+            for name, opt in self.optimizers.items():
+                if name in pending:
+                    opt.load_state_dict(pending[name])
+            self._pending_optimizers = None
+        objective = ACVGObjective(
+            self.world_model, phase, c.context,
+            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight),
+            action=ActionLoss(p=c.p_action),
+            adversarial=AdversarialLoss(self.discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
+        )
+        return objective, params
+
+    def train_step(self, objective: ACVGObjective, params: dict[str, list[nn.Parameter]]) -> dict[str, float]:
+        """One optimisation step on one batch; returns the rank-averaged loss values."""
+        c = self.config
+        batch = self.sample().to(self.device)
+        autocast = (torch.autocast(self.device.type, dtype=c.autocast_dtype) if c.autocast_dtype is not None
+                    else contextlib.nullcontext())
+        with autocast:
+            losses = objective(batch)
+        values = D.average_scalars({k: float(v.detach()) for k, v in losses.items()}, self.dist)
+        bad = [k for k, v in values.items() if not math.isfinite(v)]
+        if bad:
+            where = f"the last good checkpoint is {self.last_checkpoint}" if self.last_checkpoint else "no checkpoint was written yet"
+            raise TrainingDiverged(f"phase {self.phase}, step {self.step}: {', '.join(bad)} is not finite; "
+                                   f"stopping ({where}). Try a lower optim.lr or optim.grad_clip.")
+        update_d = update_g = True
+        if "loss_discriminator" in losses:
+            update_d, update_g = margin_rule(values["loss_d_real"], values["loss_d_fake"], c.margin)
+        total = sum(losses[k] for k in MODEL_TERMS if k in losses)
+        if update_g and "loss_adversarial" in losses:
+            total = total + losses["loss_adversarial"]
+        for opt in self.optimizers.values():
+            opt.zero_grad(set_to_none=True)
+        total.backward()
+        if "loss_discriminator" in losses:
+            # loss_adversarial reached the discriminator's weights too: only its own loss moves them.
+            self.optimizers["discriminator"].zero_grad(set_to_none=True)
+            if update_d:
+                losses["loss_discriminator"].backward()
+        for name, opt in self.optimizers.items():
+            if name == "discriminator" and not update_d:
+                continue
+            D.average_gradients(params[name], self.dist)
+            if c.grad_clip:
+                torch.nn.utils.clip_grad_norm_(params[name], c.grad_clip)
+            opt.step()
+        values["loss_model"] = sum(values[k] for k in MODEL_TERMS if k in values)
+        values["update_discriminator"], values["update_generator"] = float(update_d), float(update_g)
+        return values
+
+    def run(self) -> None:
+        """Train every remaining phase to its configured length."""
+        c = self.config
+        while not self.finished:
+            n = c.steps[self.phase]
+            objective, params = self._setup_phase()
+            bar = tqdm(total=n, initial=self.step, desc=f"phase {self.phase_index + 1}/{len(c.phases)} {self.phase}",
+                       disable=not (c.progress and self.dist.is_main), dynamic_ncols=True)
+            tic = time.perf_counter()
+            while self.step < n:
+                values = self.train_step(objective, params)
+                self.step += 1
+                self.global_step += 1
+                bar.update(1)
+                if self.step % c.log_every == 0 or self.step == n:
+                    elapsed = time.perf_counter() - tic
+                    values["steps_per_second"] = c.log_every / max(elapsed, 1e-9)
+                    tic = time.perf_counter()
+                    bar.set_postfix({k.replace("loss_", ""): f"{v:.4g}" for k, v in values.items()
+                                     if k.startswith("loss_") and k not in ("loss_d_real", "loss_d_fake")})
+                    self._log(values)
+                if self.step % c.checkpoint_every == 0 and self.step < n:
+                    self.checkpoint()
+            bar.close()
+            self.phase_index += 1
+            self.step = 0
+            self.optimizers = {}  # the next phase starts with fresh optimizers over its own parameters
+            self.checkpoint()  # at each phase end: the next phase can start from it alone
+
+    def _log(self, values: dict[str, float]) -> None:
+        row = {"phase": self.phase, "step": self.step, "global_step": self.global_step, **values}
+        self.history.append(row)
+        if self.logger is not None and self.dist.is_main:
+            for k, v in values.items():
+                self.logger.log_scalar(f"{self.phase}/{k}", v, step=self.global_step)

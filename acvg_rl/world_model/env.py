@@ -1,0 +1,149 @@
+"""The world model as a TorchRL environment: imagined rollouts from a real context window.
+
+Reset warms the model up over a context (a TensorDict of batch [*, K] with "frame", "flow", "action",
+e.g. a replay-buffer sample) given as the "context" entry of the reset tensordict or with
+`set_context`; the first observation is x~_K. Each step pairs the action a_t with the current frame
+x~_t and observes x~_{t+1} (so `env.rollout` with actions a_K.. equals
+`WorldModel.rollout(context, T, "given", a_K..)`). The whole recurrent state travels in the tensordict
+(observation and state specs), so any batch works and planners can expand it over candidates.
+Imagination never terminates; the reward is `reward_fn(x~_{t+1})`, 0 by default.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs.model_based import ModelBasedEnvBase
+
+from acvg_rl.world_model.rollout import WorldModel
+
+#: RoAM's largest normalized action: Turtlebot3 Burger's 0.22 m/s over the 0.1 m/s normalizer.
+ROAM_ACTION_BOUND = 2.2
+
+
+class ImaginationEnv(ModelBasedEnvBase):
+    """Imagined rollouts of a `WorldModel`.
+
+    Args:
+        world_model: the model to imagine with (its `step` runs each env step).
+        context: optional default reset context, batch [*, K]; its leading dims set the default batch size.
+        batch_size: env batch size (default: the context's leading dims, else []). Batch is not locked:
+            reset and step accept any batch.
+        action_bound: b or per-dimension (b_1, ..., b_m): the action spec is [-b, b] (RoAM: 2.2).
+        reward_fn: frame [*, 3, H, W] -> reward [*] or [*, 1]; None gives 0.
+        device: defaults to the model's device.
+
+    Keys: observations "frame" x~_t (in [-1, 1]), "flow" o~_t, "held_action" a_{K-1}, "latent" chi~_t,
+    "action_pred" a~_t (with an actor) and the recurrent ("generator", *) / ("actor", *) tensors
+    (the latter two are also the state spec). Action "action"; "reward", "done", "terminated".
+    """
+
+    def __init__(
+        self,
+        world_model: WorldModel,
+        context: TensorDictBase | None = None,
+        *,
+        batch_size: Sequence[int] | torch.Size | None = None,
+        action_bound: float | Sequence[float] = ROAM_ACTION_BOUND,
+        reward_fn: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
+        if device is None:
+            param = next(world_model.parameters(), None)
+            device = param.device if param is not None else torch.device("cpu")
+        if batch_size is None:
+            batch_size = context.batch_size[:-1] if context is not None else torch.Size([])
+        super().__init__(world_model.step_module(), device=device, batch_size=torch.Size(batch_size),
+                         allow_done_after_reset=True)
+        self.model = world_model
+        self.reward_fn = reward_fn
+        self._context = None
+        if context is not None:
+            self.set_context(context)
+        self._make_specs(action_bound)
+
+    def set_context(self, context: TensorDictBase) -> None:
+        """The context used by a reset that brings none."""
+        self._context = context
+
+    def _make_specs(self, action_bound: float | Sequence[float]) -> None:
+        m, dev = self.model.action_dim, self.device
+        bound = torch.as_tensor(action_bound, dtype=torch.float32).expand(m)
+        if (bound <= 0).any():
+            raise ValueError(f"action_bound must be positive, got {action_bound}")
+        c, s = self.model.image_channels, self.model.image_size
+        obs = Composite(device=dev)
+        for key, shape in _state_shapes(self.model).items():
+            obs[key] = Unbounded(shape=shape, dtype=torch.float32, device=dev)
+        obs["frame"] = Bounded(-1.0, 1.0, shape=(c, s, s), dtype=torch.float32, device=dev)
+        self.observation_spec = obs.expand(self.batch_size).clone()
+        recurrent = {k: obs[k].clone() for k in ("generator", "actor") if k in obs.keys()}
+        self.state_spec = Composite(recurrent, device=dev).expand(self.batch_size).clone()
+        self.action_spec = Bounded(-bound, bound, shape=(m,), dtype=torch.float32, device=dev).expand(
+            *self.batch_size, m).clone()
+        self.reward_spec = Unbounded(shape=(*self.batch_size, 1), dtype=torch.float32, device=dev)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        context = tensordict.get("context", None) if tensordict is not None else None
+        if context is None:
+            context = self._context
+        if context is None:
+            raise RuntimeError("ImaginationEnv needs a context to reset from: pass a tensordict with a 'context' "
+                               "entry (batch [*, K], keys 'frame', 'flow', 'action') or call set_context(context)")
+        state = self.model.init_state(context.to(self.device))
+        done = torch.zeros(*state.batch_size, 1, dtype=torch.bool, device=self.device)
+        state.set("done", done)
+        state.set("terminated", done.clone())
+        return state
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        nxt = self.world_model(tensordict.copy()).get("next").select(*self.model.state_keys)
+        frame = nxt.get("frame")
+        batch = frame.shape[:-3]
+        if self.reward_fn is None:
+            reward = torch.zeros(*batch, 1, dtype=frame.dtype, device=frame.device)
+        else:
+            reward = self.reward_fn(frame).reshape(*batch, 1).to(frame.dtype)
+        nxt.set("reward", reward)
+        done = torch.zeros(*batch, 1, dtype=torch.bool, device=frame.device)
+        nxt.set("done", done)
+        nxt.set("terminated", done.clone())
+        return nxt
+
+    def any_done(self, tensordict) -> bool:
+        """Imagination never terminates (and this avoids a device sync)."""
+        return False
+
+    def maybe_reset(self, tensordict):
+        return tensordict
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Deterministic given the context: nothing to seed."""
+
+
+def _state_shapes(model: WorldModel) -> dict:
+    """Per-sample shape of every state entry, without running the model (zero states on the meta device)."""
+    c, s, m = model.image_channels, model.image_size, model.action_dim
+    shapes = {"frame": (c, s, s), "flow": (c, s, s), "held_action": (m,)}
+    gen = model.generator
+    if gen.latent_shape is not None:
+        shapes["latent"] = tuple(gen.latent_shape)
+    for name, t in zip(gen.state_names, gen.init_state(1, device="meta")):
+        shapes[("generator", name)] = tuple(t.shape[1:])
+    if model.has_actor:
+        shapes["action_pred"] = (m,)
+        for name, t in zip(model.actor.state_names, model.actor.init_state(1, device="meta")):
+            shapes[("actor", name)] = tuple(t.shape[1:])
+    return shapes
+
+
+def imagined_actor_policy(world_model: WorldModel) -> TensorDictModule:
+    """The model's own closed loop as a TorchRL policy: "action" = "action_pred" (a~_t), or "held_action"
+    without an actor. `env.rollout(T - 1, policy)` then equals `world_model.rollout(context, T)`."""
+    key = "action_pred" if world_model.has_actor else "held_action"
+    return TensorDictModule(nn.Identity(), in_keys=[key], out_keys=["action"])

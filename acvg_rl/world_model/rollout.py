@@ -1,0 +1,225 @@
+"""The world model: a frame generator and an optional actor, rolled out over a context window.
+
+Time indexing (CONTRACT.md): the context holds x_0..x_{K-1}, o_0..o_{K-1} (o_0 = 0) and a_0..a_{K-1}.
+The generator steps t = 0..K-1 over the real (x_t, o_t, a_t) to warm up its ConvLSTM; its prediction at
+t = K-1 is x~_K. After the context it consumes its own x~_t and o~_t = x~_t - x~_{t-1} (o~_K = x~_K - x_{K-1}).
+The actor's LSTMCell reads a_0..a_{K-1}; at step t it reads chi~_{t+1} and predicts a~_{t+1}, so a~_K
+comes with x~_K. The action paired with x~_t (and fed to the generator at step t >= K) is
+
+  closed_loop  a~_t, the actor's prediction (the paper's inference, and the "delayed actor" of dual
+               training); models without an actor hold a_{K-1} instead
+  fixed        a_{K-1}, held (generator training phase)
+  given        a_t from `future_actions` (a_K..a_{K+T-1})
+
+Whatever the mode, the actor's LSTMCell reads the action actually paired with each frame.
+Everything is differentiable; no gradient is stopped anywhere.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from acvg_rl.models.actor import Actor
+from acvg_rl.models.generator import FramePredictor
+
+ACTION_MODES = ("closed_loop", "fixed", "given")
+
+
+class WorldModel(nn.Module):
+    """generator (+ actor) with a batched `rollout` and an equivalent stepwise API (`init_state`, `step`).
+
+    State tensordict (batch = the context's leading dims):
+      "frame" x~_t, "flow" o~_t, "held_action" a_{K-1}, "latent" chi~_t (if the generator has one),
+      "action_pred" a~_t (if there is an actor), ("generator", name) recurrent tensors,
+      ("actor", "h"/"c") the actor's LSTMCell state.
+    """
+
+    def __init__(self, generator: FramePredictor, actor: Actor | None = None) -> None:
+        super().__init__()
+        if actor is not None and generator.latent_shape is None:
+            raise ValueError("an actor reads the generator's latent, but this generator has none")
+        self.generator = generator
+        self.actor = actor
+
+    @property
+    def has_actor(self) -> bool:
+        return self.actor is not None
+
+    @property
+    def action_conditioned(self) -> bool:
+        return bool(self.generator.action_conditioned)
+
+    @property
+    def image_size(self) -> int:
+        return self.generator.image_size
+
+    @property
+    def image_channels(self) -> int:
+        return self.generator.image_channels
+
+    @property
+    def action_dim(self) -> int:
+        return self.generator.action_dim
+
+    @property
+    def state_keys(self) -> list[NestedKey]:
+        """Every key of the state tensordict."""
+        keys: list[NestedKey] = ["frame", "flow", "held_action"]
+        if self.generator.latent_shape is not None:
+            keys.append("latent")
+        if self.has_actor:
+            keys.append("action_pred")
+            keys += [("actor", n) for n in self.actor.state_names]
+        return keys + [("generator", n) for n in self.generator.state_names]
+
+    # ------------------------------------------------------------------ stepwise API
+    def init_state(self, context: TensorDictBase) -> TensorDict:
+        """Warm up over a context of batch [*, K] and return the state at t = K (holding x~_K, a~_K)."""
+        frames, flows, actions, lead = self._check_context(context)
+        b, k = frames.shape[:2]
+        gen = self.generator.init_state(b, frames.device, frames.dtype)
+        act = self.actor.init_state(b, frames.device, frames.dtype) if self.has_actor else None
+        for t in range(k - 1):
+            gen = self.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
+            if act is not None:
+                act = self.actor.observe(actions[:, t], act)
+        x_next, latent, gen = self.generator.step(frames[:, -1], flows[:, -1], actions[:, -1], gen)
+        state = self._pack(x_next, x_next - frames[:, -1], latent, actions[:, -1], gen)
+        if act is not None:
+            a_next, act = self.actor.step(actions[:, -1], latent, act)
+            self._pack_actor(state, a_next, act)
+        return state.reshape(*lead)
+
+    def step(self, state: TensorDictBase, action: torch.Tensor | None = None) -> tuple[TensorDict, TensorDict]:
+        """Pair `action` (a_t; None = closed loop: "action_pred", or "held_action" without an actor) with
+        the state's frame x~_t and predict t+1. Any batch dims. -> (state at t+1, prediction at t+1)."""
+        lead = state.batch_size
+        flat = state.reshape(-1)
+        if action is None:
+            action = flat.get("action_pred") if self.has_actor else flat.get("held_action")
+        else:
+            action = action.reshape(-1, action.shape[-1])
+        frame = flat.get("frame")
+        gen = tuple(flat.get(("generator", n)) for n in self.generator.state_names)
+        x_next, latent, gen = self.generator.step(frame, flat.get("flow"), action, gen)
+        new = self._pack(x_next, x_next - frame, latent, flat.get("held_action"), gen)
+        if self.has_actor:
+            act = tuple(flat.get(("actor", n)) for n in self.actor.state_names)
+            a_next, act = self.actor.step(action, latent, act)
+            self._pack_actor(new, a_next, act)
+        new = new.reshape(*lead)
+        return new, new.select(*self._prediction_keys())
+
+    # ------------------------------------------------------------------ batched rollout
+    def rollout(
+        self,
+        context: TensorDictBase,
+        horizon: int,
+        action_mode: str = "closed_loop",
+        future_actions: torch.Tensor | None = None,
+    ) -> TensorDict:
+        """Predict x~_K..x~_{K+T-1} (T = horizon) from a context of batch [*, K].
+
+        Returns a TensorDict of batch [*, T]: "frame", "flow", "action" (paired with each frame),
+        "latent" (if any) and "action_pred" (the actor's a~_t, if there is an actor).
+        """
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        state = self.init_state(context)
+        lead = state.batch_size
+        if action_mode == "given":
+            future_actions = self._check_future_actions(future_actions, lead, horizon)
+        elif future_actions is not None:
+            raise ValueError(f"future_actions are only read in action_mode='given', not {action_mode!r}")
+        closed = action_mode == "closed_loop" and self.has_actor
+        keys = self._prediction_keys()
+        outputs, actions = [state.select(*keys)], []
+        for i in range(horizon):
+            if action_mode == "given":
+                action = future_actions[..., i, :]
+            else:
+                action = state.get("action_pred") if closed else state.get("held_action")
+            actions.append(action)
+            if i < horizon - 1:
+                state, prediction = self.step(state, action)
+                outputs.append(prediction)
+        out = torch.stack(outputs, dim=len(lead))
+        out.set("action", torch.stack(actions, dim=len(lead)))
+        return out
+
+    def step_module(self) -> "WorldModelStep":
+        """This model's one-step transition as a TensorDictModule (what the imagination env runs)."""
+        return WorldModelStep(self)
+
+    # ------------------------------------------------------------------ helpers
+    def _prediction_keys(self) -> list[str]:
+        keys = ["frame", "flow"]
+        if self.generator.latent_shape is not None:
+            keys.append("latent")
+        if self.has_actor:
+            keys.append("action_pred")
+        return keys
+
+    def _pack(self, frame, flow, latent, held_action, gen) -> TensorDict:
+        state = TensorDict({"frame": frame, "flow": flow, "held_action": held_action}, batch_size=frame.shape[:1])
+        if latent is not None:
+            state.set("latent", latent)
+        if gen:
+            state.set("generator", TensorDict(dict(zip(self.generator.state_names, gen)), batch_size=frame.shape[:1]))
+        return state
+
+    def _pack_actor(self, state: TensorDict, action_pred: torch.Tensor, act) -> None:
+        state.set("action_pred", action_pred)
+        state.set("actor", TensorDict(dict(zip(self.actor.state_names, act)), batch_size=state.batch_size))
+
+    def _check_context(self, context: TensorDictBase):
+        if context.batch_dims < 1:
+            raise ValueError("the context needs a time dimension: batch [*, K]")
+        missing = [k for k in ("frame", "flow", "action") if k not in context.keys()]
+        if missing:
+            raise KeyError(f"the context lacks {missing}; it needs 'frame', 'flow' and 'action' [*, K, ...]")
+        lead, k = context.batch_size[:-1], context.batch_size[-1]
+        if k < 1:
+            raise ValueError("the context is empty (K = 0)")
+        c, s, m = self.image_channels, self.image_size, self.action_dim
+        frames = context.get("frame").reshape(-1, k, *context.get("frame").shape[context.batch_dims:])
+        flows = context.get("flow").reshape(-1, k, *context.get("flow").shape[context.batch_dims:])
+        actions = context.get("action").reshape(-1, k, *context.get("action").shape[context.batch_dims:])
+        for name, x, shape in (("frame", frames, (c, s, s)), ("flow", flows, (c, s, s)), ("action", actions, (m,))):
+            if tuple(x.shape[2:]) != shape:
+                raise ValueError(f"context {name!r} must be [*, K, {', '.join(map(str, shape))}], "
+                                 f"got {list(context.get(name).shape)}")
+        return frames, flows, actions, lead
+
+    def _check_future_actions(self, future_actions, lead: torch.Size, horizon: int) -> torch.Tensor:
+        if future_actions is None:
+            raise ValueError("action_mode='given' needs future_actions [*, T, m] = a_K..a_{K+T-1}")
+        if tuple(future_actions.shape[:len(lead)]) != tuple(lead) or future_actions.dim() != len(lead) + 2 \
+                or future_actions.shape[-1] != self.action_dim or future_actions.shape[-2] < horizon:
+            raise ValueError(f"future_actions must be [{', '.join(map(str, lead))}, >= {horizon}, {self.action_dim}], "
+                             f"got {list(future_actions.shape)}")
+        return future_actions
+
+
+class WorldModelStep(TensorDictModuleBase):
+    """TensorDictModule of one transition: ["action", *state_keys] -> [("next", k) for k in state_keys].
+
+    Reads the state at the root (as an env does) and writes the next state under "next".
+    """
+
+    def __init__(self, world_model: WorldModel) -> None:
+        super().__init__()
+        self.world_model = world_model
+        self.in_keys = ["action", *world_model.state_keys]
+        self.out_keys = [("next", *((k,) if isinstance(k, str) else k)) for k in world_model.state_keys]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state = tensordict.select(*self.world_model.state_keys)
+        new_state, _ = self.world_model.step(state, tensordict.get("action"))
+        tensordict.update(TensorDict({"next": new_state}, batch_size=tensordict.batch_size))
+        return tensordict

@@ -1,0 +1,1 @@
+backend: csv          # torchrl CSVLogger under <run_dir>/logs

@@ -1,0 +1,1 @@
+backend: tensorboard  # torchrl TensorboardLogger under <run_dir>/logs (pip install acvg-rl[tensorboard])

@@ -1,0 +1,3 @@
+# build_world_model("acpnet", image_size, action_dim, **kwargs) (acvg_rl/models/registry.py)
+name: acpnet
+kwargs: {}

@@ -1,0 +1,27 @@
+# @package _global_
+# Tiny, for tests: 32x32, a few hundred frames, a few steps per phase.
+data:
+  image_size: 32
+  num_train_frames: 600
+  num_test_frames: 200
+model:
+  kwargs:
+    widths: [8, 8, 16]
+    convlstm_channels: 16
+context: 3
+horizon: 4
+test_horizon: 6
+batch_size: 2
+optim:
+  lr: 1.0e-3
+phases:
+  generator: {iterations: 4, epochs: null}
+  actor: {iterations: 3, epochs: null}
+  dual: {iterations: 3, epochs: null}
+checkpoint_every: 2
+log_every: 1
+eval:
+  max_windows: 4
+  batch_size: 4
+record:
+  num_clips: 1

@@ -1,0 +1,65 @@
+# python recipes/train_acvg.py [preset=cpu|debug|paper] [data=embedded|roam|npz|png_csv|built] [model=acvg|acvg_fa|acpnet|vanet|mcnet] [key=value ...]
+defaults:
+  - _self_
+  - data: embedded
+  - model: acvg
+  - logger: csv
+  - preset: cpu
+
+seed: 0
+device: auto          # auto (cuda if available) | cpu | cuda
+precision: auto       # auto: bf16 autocast on CUDA or AMX CPUs, fp32 elsewhere | fp32 | bf16
+num_threads: null     # torch CPU threads (null: torch's default)
+run_dir: runs/${model.name}
+resume: auto          # auto: resume if run_dir holds a checkpoint | true: must resume | false: refuse a non-empty run_dir
+
+context: 5            # K observed frames
+horizon: 10           # T predicted frames in training
+test_horizon: 20      # T predicted frames at evaluation
+batch_size: 8
+
+optim:
+  lr: 1.0e-4
+  betas: [0.5, 0.999]
+  grad_clip: null     # max gradient norm, null for none
+
+loss:
+  p_l1: 1             # the paper's lambda_1 (exponent of the frame and flow error)
+  p_gdl: 1            # lambda_2 (exponent of the gradient-difference term)
+  p_action: 2         # lambda_a (exponent of the action error)
+  flow_weight: 1.0
+  adversarial: true
+  adversarial_weight: 1.0e-4
+  margin: 0.3         # MCNet's rule for skipping discriminator / generator updates
+  discriminator_lr: null   # null: optim.lr
+
+# Phase lengths: iterations, or epochs (passes over the training frames) when iterations is null.
+phases:
+  generator: {iterations: null, epochs: 1000}
+  actor: {iterations: null, epochs: 500}
+  dual: {iterations: null, epochs: 1000}
+  only: null          # run one phase alone (generator | actor | dual), e.g. starting from init_checkpoint
+init_checkpoint: null # a checkpoint (file) whose model weights initialize this run
+
+checkpoint_every: 500 # steps
+keep_checkpoints: 3
+log_every: 20
+
+eval:
+  enabled: true
+  split: test
+  max_windows: null   # null: every window of the split
+  batch_size: 16
+  action_noise: 0.0   # the paper's perturbation study uses 0.2
+  references: [copy_last, linear]
+
+record:
+  enabled: true       # a rerun .rrd of predicted vs true clips and actions
+  num_clips: 4
+
+hydra:
+  run:
+    dir: ${run_dir}
+  output_subdir: .hydra
+  job:
+    chdir: false

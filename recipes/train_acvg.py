@@ -1,0 +1,139 @@
+"""Train ACVG (or a baseline) in the paper's three phases, then evaluate it on the held-out split.
+
+    python recipes/train_acvg.py                                   # embedded data, cpu preset
+    python recipes/train_acvg.py preset=paper data=roam data.path=/data/roam   # the paper on real RoAM
+    torchrun --nproc_per_node=4 recipes/train_acvg.py preset=paper data=roam data.path=/data/roam
+
+Any config value can be overridden (hydra syntax); see configs/train.yaml.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers import get_logger
+
+from acvg_rl.data.dataset import iter_windows, make_replay_buffer, read_metadata, sample_windows
+from acvg_rl.data.errors import DataError
+from acvg_rl.evaluation.evaluate import evaluate
+from acvg_rl.method.phases import phases_for
+from acvg_rl.models.registry import build_discriminator, build_world_model
+from acvg_rl.reporting.plots import plot_example, plot_metrics_per_frame
+from acvg_rl.reporting.recording import write_recording
+from acvg_rl.reporting.summary import format_summary
+from acvg_rl.training import distributed as D
+from acvg_rl.training.checkpoint import list_checkpoints, load_checkpoint_file
+from acvg_rl.training.setup import build_options, phase_steps, prepare_dataset, resolve_autocast, resolve_device
+from acvg_rl.training.trainer import Trainer, TrainerConfig, TrainingDiverged
+
+
+@hydra.main(config_path="../configs", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        train(cfg)
+    except DataError as e:  # bad input data: one line, no traceback
+        raise SystemExit(f"error: {e}") from None
+
+
+def train(cfg: DictConfig) -> None:
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    if cfg.num_threads:
+        torch.set_num_threads(int(cfg.num_threads))
+    device = resolve_device(cfg.device)
+    dist = D.init_distributed(device)
+    run_dir = Path(cfg.run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    if cfg.resume is False and list_checkpoints(ckpt_dir):
+        raise SystemExit(f"error: {run_dir} already holds checkpoints; set resume=auto or another run_dir")
+    if cfg.resume is True and not list_checkpoints(ckpt_dir):
+        raise SystemExit(f"error: resume=true but {ckpt_dir} holds no checkpoint")
+
+    # 1. Data: build once (rank 0), then every rank memory-maps it.
+    options = build_options(cfg.data, cfg.context, cfg.horizon, cfg.test_horizon)
+    if dist.is_main:
+        dataset_dir = prepare_dataset(cfg.data, options, seed=cfg.seed)
+    D.barrier(dist)
+    dataset_dir = Path(cfg.data.dataset_dir)
+    metadata = read_metadata(dataset_dir)
+    window = cfg.context + cfg.horizon
+    buffer = make_replay_buffer(dataset_dir, "train", batch_size=cfg.batch_size, slice_len=window,
+                                action_noise=cfg.data.action_noise, noise_seed=cfg.seed + dist.rank)
+
+    # 2. Model: identical initial weights on every rank, then a different sampling stream per rank.
+    torch.manual_seed(cfg.seed)
+    image_size, action_dim = metadata["image_size"][0], metadata["action_dim"]
+    model_kwargs = OmegaConf.to_container(cfg.model.kwargs, resolve=True)
+    world_model = build_world_model(cfg.model.name, image_size, action_dim, **model_kwargs).to(device)
+    discriminator = build_discriminator(image_size, num_frames=window).to(device) if cfg.loss.adversarial else None
+    if cfg.init_checkpoint:
+        world_model.load_state_dict(load_checkpoint_file(cfg.init_checkpoint)["model"])
+    D.broadcast_parameters(world_model, dist)
+    if discriminator is not None:
+        D.broadcast_parameters(discriminator, dist)
+    torch.manual_seed(cfg.seed + 1 + dist.rank)
+
+    # 3. The three phases (one alone with phases.only), their lengths, and the loop.
+    names = [cfg.phases.only] if cfg.phases.only else phases_for(world_model.has_actor)
+    steps = phase_steps(cfg.phases, names, metadata["splits"]["train"]["frames"], window, cfg.batch_size, dist.world_size)
+    resolved = OmegaConf.to_yaml(cfg, resolve=True)
+    config = TrainerConfig(
+        phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, betas=tuple(cfg.optim.betas),
+        grad_clip=cfg.optim.grad_clip, discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
+        p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,
+        adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight, margin=cfg.loss.margin,
+        checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,
+        autocast_dtype=resolve_autocast(cfg.precision, device), extra_state={"config": resolved},
+    )
+    logger = None
+    if dist.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.yaml").write_text(resolved)
+        logger = get_logger(cfg.logger.backend, logger_name=str(run_dir), experiment_name="logs")
+    trainer = Trainer(world_model, discriminator, lambda: sample_windows(buffer), config, ckpt_dir,
+                      logger=logger, dist=dist, device=device)
+    if cfg.resume and trainer.resume() and dist.is_main:
+        print(f"resumed from {trainer.last_checkpoint} (phase {trainer.phase if not trainer.finished else 'done'}, "
+              f"step {trainer.step})")
+    tic = time.perf_counter()
+    try:
+        trainer.run()
+    except TrainingDiverged as e:
+        D.shutdown(dist)
+        raise SystemExit(f"error: {e}") from None
+    train_seconds = time.perf_counter() - tic
+    if dist.is_main:
+        torch.save({"model": world_model.state_dict(), "model_name": cfg.model.name, "image_size": image_size,
+                    "action_dim": action_dim, "model_kwargs": model_kwargs}, run_dir / "model.pt")
+
+    # 4. Held-out evaluation against the copy-last-frame and linear references; figures and a recording.
+    if dist.is_main and cfg.eval.enabled:
+        mode = "closed_loop" if world_model.has_actor else "fixed"
+        models = {cfg.model.name: (world_model, mode)}
+        for ref in cfg.eval.references:
+            models[ref] = (build_world_model(ref, image_size, action_dim).to(device), "fixed")
+        windows = iter_windows(dataset_dir, cfg.eval.split, window=cfg.context + cfg.test_horizon,
+                               batch_size=cfg.eval.batch_size, max_windows=cfg.eval.max_windows,
+                               action_noise=cfg.eval.action_noise, noise_seed=cfg.seed)
+        results, examples = evaluate(models, windows, cfg.context, device,
+                                     keep_examples=cfg.record.num_clips if cfg.record.enabled else 1)
+        report = {"model": cfg.model.name, "dataset": str(dataset_dir), "split": cfg.eval.split,
+                  "context": cfg.context, "horizon": cfg.test_horizon, "train_seconds": train_seconds,
+                  "steps": steps, "results": results}
+        (run_dir / "eval.json").write_text(json.dumps(report, indent=1))
+        plot_metrics_per_frame(results, run_dir / "metrics_per_frame.png")
+        plot_example(examples[0], list(models), run_dir / "example.png")
+        if cfg.record.enabled:
+            write_recording(run_dir / "run.rrd", examples, list(models))
+        print(format_summary(report, run_dir, trainer.history))
+    D.shutdown(dist)
+
+
+if __name__ == "__main__":
+    main()
