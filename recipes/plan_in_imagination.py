@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.modules.planners import CEMPlanner
@@ -32,6 +33,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--widths", default="32,64,128", help="encoder widths, comma-separated")
     p.add_argument("--context", type=int, default=5, help="K context frames")
+    p.add_argument("--context-source", default="auto", choices=("auto", "sim", "random"),
+                   help="EgoCorridor simulator (auto: when it can be imported) or random frames")
     p.add_argument("--steps", type=int, default=5, help="actions to plan (imagined MPC steps)")
     p.add_argument("--horizon", type=int, default=4, help="CEM planning horizon")
     p.add_argument("--candidates", type=int, default=64)
@@ -43,14 +46,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def make_context(image_size: int, k: int, steps: int, seed: int) -> tuple[TensorDict, torch.Tensor, str]:
-    """A real context (batch [K]: "frame", "flow", "action" normalized) and a goal frame [3, H, W]."""
+def make_context(image_size: int, k: int, steps: int, seed: int, source: str = "auto"
+                 ) -> tuple[TensorDict, torch.Tensor, str]:
+    """A context (batch [K]: "frame", "flow", "action" normalized) and a goal frame [3, H, W]."""
     normalizers = torch.tensor(ROAM_ACTION_NORMALIZERS)
-    try:
-        from acvg_rl.envs.ego_corridor import EgoCorridorEnv
-    except ImportError:
-        EgoCorridorEnv = None
-    if EgoCorridorEnv is None:  # no simulator: random frames with zero flow, a random goal
+    EgoCorridorEnv = None
+    if source != "random":
+        try:
+            from acvg_rl.envs.ego_corridor import EgoCorridorEnv
+        except ImportError:
+            if source == "sim":
+                raise
+    if EgoCorridorEnv is None:  # no simulator: random frames, a random goal
         g = torch.Generator().manual_seed(seed)
         frames = torch.rand(k, 3, image_size, image_size, generator=g) * 2 - 1
         context = TensorDict({"frame": frames, "flow": flow_maps(frames, time_dim=0),
@@ -64,7 +71,7 @@ def make_context(image_size: int, k: int, steps: int, seed: int) -> tuple[Tensor
         actions.append(drive if t < k else turn)
         frame, *_ = sim.step(actions[-1])
         frames.append(frame)
-    to_float = lambda f: frames_to_float(torch.as_tensor(f).permute(0, 3, 1, 2))  # noqa: E731
+    to_float = lambda f: frames_to_float(torch.from_numpy(np.stack(f)).permute(0, 3, 1, 2))  # noqa: E731
     context_frames = to_float(frames[:k])
     context = TensorDict({
         "frame": context_frames,
@@ -85,7 +92,8 @@ def main(argv: list[str] | None = None) -> dict:
         model.load_state_dict(torch.load(args.checkpoint, map_location=device, weights_only=True)["model"])
     model.eval()
 
-    context, goal, source = make_context(args.image_size, args.context, args.steps, args.seed)
+    context, goal, source = make_context(args.image_size, args.context, args.steps, args.seed,
+                                           args.context_source)
     context, goal = context.to(device), goal.to(device)
 
     def reward(frame: torch.Tensor) -> torch.Tensor:  # closeness to the goal frame

@@ -32,8 +32,6 @@ class FloorPlan:
     cell_size: float = 0.5
     seed: int | None = None
     neighbours: list[list[int]] = field(init=False, repr=False)
-    padded: np.ndarray = field(init=False, repr=False)
-    padded_decor: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.walls = np.asarray(self.walls, dtype=np.int16)
@@ -45,9 +43,6 @@ class FloorPlan:
         for a, b in self.edges:
             self.neighbours[a].append(b)
             self.neighbours[b].append(a)
-        # A one-cell wall border around the grid lets the ray caster treat "outside" as a wall for free.
-        self.padded = np.pad(self.walls, 1, constant_values=1)
-        self.padded_decor = np.pad(self.decor, 1)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -42,43 +43,85 @@ class RayHits:
 def cast_rays(plan: FloorPlan, x: float, y: float, dir_x: np.ndarray, dir_y: np.ndarray) -> RayHits:
     """Cast unit-direction rays from (x, y) metres to the first wall: a DDA over all grid lines at once.
 
-    Instead of stepping cell by cell, every crossing of a vertical (first half of the rows below) and of
-    a horizontal grid line (second half) is computed in one [2 * rays, lines] array and the first wall
-    cell is found by argmax: a fixed few dozen numpy calls per frame, whatever the resolution.
+    Instead of stepping cell by cell, every crossing of a vertical grid line (rays in the first half of the
+    rows below) and of a horizontal one (second half, on the transposed grid) is computed in one
+    [2 * rays, lines] array and the first wall found by argmax: a few dozen numpy calls, whatever the size.
     """
-    rows, cols = plan.walls.shape
-    stride = cols + 2  # of the padded grid
+    grid = _RayGrid.of(plan)
     n = len(dir_x)
-    px, py = np.float32(x / plan.cell_size), np.float32(y / plan.cell_size)
+    p = np.array([x, y], dtype=np.float32) / np.float32(plan.cell_size)
     d = np.concatenate([dir_x, dir_y]).astype(np.float32)
     d = np.where(np.abs(d) < 1e-7, np.float32(1e-7), d)[:, None]
     d_other = np.concatenate([dir_y, dir_x]).astype(np.float32)[:, None]
-    o = np.repeat(np.array([px, py], dtype=np.float32), n)[:, None]
-    o_other = np.repeat(np.array([py, px], dtype=np.float32), n)[:, None]
-    lim_main = np.repeat(np.array([cols, rows]), n)[:, None]
-    lim_other = np.repeat(np.array([rows, cols]), n)[:, None]
-    mul_main = np.repeat(np.array([1, stride]), n)[:, None]
-    mul_other = np.repeat(np.array([stride, 1]), n)[:, None]
-
-    k = np.arange(max(rows, cols) + 1, dtype=np.float32)[None, :]
+    o, o_other = np.repeat(p, n)[:, None], np.repeat(p[::-1], n)[:, None]
+    base, stride = grid.halves(n)
     forward = d > 0
-    lines = np.where(forward, np.floor(o) + 1 + k, np.floor(o) - k)
-    t = (lines - o) / d
-    main = np.minimum(np.maximum(lines - ~forward, -1), lim_main).astype(np.intp) + 1  # the cell entered
-    other = np.minimum(np.maximum(np.floor(o_other + t * d_other), -1), lim_other).astype(np.intp) + 1
-    flat = main * mul_main + other * mul_other
-    walls = plan.padded.ravel()
-    hit = walls[flat] > 0
-    first = hit.argmax(1)
+    start = np.floor(o)
+    # Crossing k is of grid line start + forward + sign(d) * k, at t = t0 + k / |d|; it enters the cell
+    # start + sign(d) * (k + 1). Clipping t keeps far crossings' cells in the padding (never before a hit).
+    t = (start + forward - o) / d + grid.k / np.abs(d)
+    np.minimum(t, grid.t_max, out=t)
+    main = (start.astype(np.intp) + base) + np.where(forward, 1, -1) * grid.k_next
+    other = (o_other + np.float32(grid.pad) + t * d_other).astype(np.intp)  # >= 0, so truncation floors
+    flat = main + other * stride
+    first = grid.solid[flat].argmax(1)  # the padding guarantees a wall within the crossings cast
     ar = np.arange(2 * n)
-    t_first = np.where(hit[ar, first], t[ar, first], np.inf)
+    t_first, cell_first = t[ar, first], flat[ar, first]
     x_face = t_first[:n] <= t_first[n:]
     t_hit = np.where(x_face, t_first[:n], t_first[n:])
-    cell = np.where(x_face, flat[ar[:n], first[:n]], flat[ar[n:], first[n:]])
-    along = np.where(x_face, py + t_hit * dir_y, px + t_hit * dir_x) * np.float32(plan.cell_size)
-    row, col = np.divmod(cell, stride)
-    return RayHits(t_hit.astype(np.float32) * np.float32(plan.cell_size), walls[cell],
-                   plan.padded_decor.ravel()[cell], along.astype(np.float32), x_face, np.stack([col - 1, row - 1], 1))
+    cell = np.where(x_face, cell_first[:n], cell_first[n:])
+    along = np.where(x_face, p[1] + t_hit * dir_y, p[0] + t_hit * dir_x) * np.float32(plan.cell_size)
+    return RayHits(t_hit * np.float32(plan.cell_size), grid.material[cell], grid.decor[cell],
+                   along.astype(np.float32), x_face, grid.cell[cell])
+
+
+class _RayGrid:
+    """A plan's walls padded with walls wide enough that no crossing cast can leave the array, in both
+    orientations (x-major, then transposed) back to back, so one flat gather serves both halves of a cast."""
+
+    _cache: dict[int, tuple[FloorPlan, _RayGrid]] = {}
+
+    def __init__(self, plan: FloorPlan) -> None:
+        rows, cols = plan.walls.shape
+        lines = max(rows, cols) + 1  # enough crossings to reach the padding from anywhere inside
+        # Any first hit is within the plan's diagonal; t is clipped there, and the padding holds every cell
+        # a crossing up to that distance can reach.
+        self.t_max = np.float32(np.hypot(rows, cols) + 2)
+        self.pad = pad = int(np.ceil(self.t_max)) + lines + 2
+        material = np.pad(plan.walls, pad, constant_values=1)
+        self.shape = material.shape
+
+        def both(a: np.ndarray) -> np.ndarray:  # flat, in the x-major then the transposed order
+            return np.concatenate([a.reshape(-1, *a.shape[2:]), a.swapaxes(0, 1).reshape(-1, *a.shape[2:])])
+
+        self.material = both(material)
+        self.solid = self.material > 0
+        self.decor = both(np.pad(plan.decor, pad))
+        rr, cc = np.mgrid[-pad:rows + pad, -pad:cols + pad]
+        self.cell = both(np.stack([cc, rr], -1))  # (col, row) in the plan of each flat index
+        self.k = np.arange(lines, dtype=np.float32)[None, :]
+        self.k_next = np.arange(1, lines + 1)[None, :]
+        self._halves: dict[int, tuple[np.ndarray, ...]] = {}
+
+    @classmethod
+    def of(cls, plan: FloorPlan) -> _RayGrid:
+        entry = cls._cache.get(id(plan))
+        if entry is None or entry[0] is not plan:  # holding the plan keeps its id from being reused
+            if len(cls._cache) >= 32:
+                cls._cache.clear()
+            entry = cls._cache[id(plan)] = (plan, cls(plan))
+        return entry[1]
+
+    def halves(self, n: int) -> tuple[np.ndarray, ...]:
+        """Per-row flat offset and stride of the cross coordinate, for n rays in each half."""
+        if n not in self._halves:
+            (r, c), p = self.shape, self.pad
+
+            def col(a: float, b: float) -> np.ndarray:
+                return np.repeat(np.array([a, b]), n)[:, None]
+
+            self._halves[n] = (col(p, p + r * c), col(c, r))
+        return self._halves[n]
 
 
 @dataclass
@@ -149,7 +192,7 @@ def _pack(rgb: np.ndarray) -> np.ndarray:
 
 def _shade_index(factor: np.ndarray) -> np.ndarray:
     """The nearest baked shading level of a brightness factor in [0.3, 1]."""
-    return np.rint((np.clip(factor, 0.3, 1.0) - 0.3) * ((_SHADES - 1) / 0.7)).astype(np.intp)
+    return np.rint((np.minimum(np.maximum(factor, 0.3), 1.0) - 0.3) * ((_SHADES - 1) / 0.7)).astype(np.intp)
 
 
 # Textures with every shading level baked in, [shade, texel] flattened: lighting costs no per-pixel maths.
@@ -181,6 +224,7 @@ class Renderer:
         cols = np.arange(w, dtype=np.float32) + 0.5 - w / 2
         self.col_tan = -cols / self.focal  # tangent of each column's angle, left positive
         self.col_norm = np.sqrt(1 + self.col_tan ** 2)
+        self.col_angle = np.arctan(self.col_tan)
         self.rows = np.arange(h, dtype=np.float32) + 0.5 - h / 2  # downward from the horizon
         # Floor and ceiling: each row sees its plane at one perpendicular depth whatever the pose, so the
         # depths, their fog and the lateral offsets are constants; a pose only shifts and rotates them.
@@ -193,8 +237,8 @@ class Renderer:
         self._rows_over_focal = (self.rows / self.focal)[:, None]
 
     def render(self, plan: FloorPlan, x: float, y: float, theta: float,
-               sprites: Sequence[Sprite] = ()) -> tuple[np.ndarray, np.ndarray]:
-        """The RGB uint8 [H, W, 3] view from pose (x, y, theta) and the per-column wall depth (metres)."""
+               sprites: Sequence[Sprite] = ()) -> tuple[np.ndarray, RayHits]:
+        """The RGB uint8 [H, W, 3] view from pose (x, y, theta) and each column's wall hit."""
         c, s = np.float32(np.cos(theta)), np.float32(np.sin(theta))
         dir_x = (c - s * self.col_tan) / self.col_norm
         dir_y = (s + c * self.col_tan) / self.col_norm
@@ -219,7 +263,7 @@ class Renderer:
         for sprite in sorted(sprites, key=lambda p: -((p.x - x) * c + (p.y - y) * s)):
             self._draw_sprite(image, sprite, x, y, c, s, depth)
         rgb = np.ascontiguousarray(image.view(np.uint8).reshape(self.height, self.width, 4)[..., :3])
-        return rgb, depth
+        return rgb, hits
 
     def _draw_sprite(self, image: np.ndarray, sprite: Sprite, x: float, y: float, c: np.float32, s: np.float32,
                      depth: np.ndarray) -> None:
@@ -237,15 +281,18 @@ class Renderer:
         r0, r1 = max(0, int(np.floor(top))), min(self.height, int(np.ceil(bottom)))
         if c0 >= c1 or r0 >= r1:
             return
+        visible = z < depth[c0:c1]
+        if not visible.any():  # wholly behind a wall
+            return
         u = ((np.arange(c0, c1, dtype=np.float32) + 0.5 - centre) / (2 * half))[None, :]  # -0.5..0.5
         v = self.camera_height - (np.arange(r0, r1, dtype=np.float32) + 0.5 - self.height / 2) * z / self.focal
         v = (v / self.pedestrian_height)[:, None]  # 0 at the feet, 1 at the top of the head
-        swing = 0.07 * np.sin(sprite.phase) * np.clip((0.48 - v) / 0.48, 0, 1)
-        head = (u / 0.13) ** 2 + ((v - 0.9) / 0.085) ** 2 < 1
-        torso = (np.abs(u) < 0.3 - 0.1 * np.clip(v - 0.75, 0, 1)) & (v >= 0.47) & (v < 0.81)
+        swing = (0.07 * math.sin(sprite.phase)) * np.maximum(0.0, 1.0 - v / 0.48)  # legs swing from the hip
         legs = (v < 0.48) & ((np.abs(u - 0.11 - swing) < 0.075) | (np.abs(u + 0.11 + swing) < 0.075))
-        visible = (z < depth[c0:c1])[None, :]
-        shade = np.float32(np.clip(1.1 - 0.09 * z, 0.3, 1.0))
+        torso = (np.abs(u) < 0.3) & (v >= 0.47) & (v < 0.81)
+        head = (u / 0.13) ** 2 + ((v - 0.9) / 0.085) ** 2 < 1
+        part = np.where(head, 3, np.where(torso, 2, np.where(legs, 1, 0)))
+        shade = min(1.0, max(0.3, 1.1 - 0.09 * z))
+        colours = _pack(np.concatenate([[[0, 0, 0]], sprite.colours[[1, 0, 2]]]) * shade)
         patch = image[r0:r1, c0:c1]  # packed uint32 pixels
-        for mask, colour in ((legs, sprite.colours[1]), (torso, sprite.colours[0]), (head, sprite.colours[2])):
-            patch[mask & visible] = _pack(colour * shade)
+        patch[...] = np.where((part > 0) & visible[None, :], colours[part], patch)

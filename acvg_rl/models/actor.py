@@ -97,7 +97,8 @@ class Actor(nn.Module):
         z = torch.zeros(batch, self.hidden, device=device, dtype=dtype)
         return z, z.clone()
 
-    def observe(self, action: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    def observe(self, action: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         """LSTMCell update over a past action whose successor is not predicted (the context warm-up)."""
         return self.lstm(action, state)
 

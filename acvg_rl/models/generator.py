@@ -26,7 +26,6 @@ from acvg_rl.models.conv_lstm import ConvLSTM
 
 ACTION_JOINS = ("bottleneck", "input")
 ACTION_PATHS = ("motion", "content", "none")
-MOTION_INPUTS = ("velocity", "acceleration")
 
 
 class FramePredictor(nn.Module):
@@ -140,9 +139,9 @@ class Generator(FramePredictor):
         if action_path not in ACTION_PATHS:
             raise ValueError(f"action_path must be one of {ACTION_PATHS}, got {action_path!r}")
         motion_inputs = tuple(motion_inputs)
-        if not motion_inputs or motion_inputs[0] != "velocity" or any(m not in MOTION_INPUTS for m in motion_inputs) \
-                or len(set(motion_inputs)) != len(motion_inputs):
-            raise ValueError(f"motion_inputs must be ('velocity',) or ('velocity', 'acceleration'), got {motion_inputs}")
+        if motion_inputs not in (("velocity",), ("velocity", "acceleration")):
+            raise ValueError(f"motion_inputs must be ('velocity',) or ('velocity', 'acceleration'), "
+                             f"got {motion_inputs}")
         down = 2 ** len(widths)
         if image_size % down:
             raise ValueError(f"image_size {image_size} is not a multiple of 2**len(widths) = {down}")
@@ -158,9 +157,9 @@ class Generator(FramePredictor):
             return action_dim if action_path == path and action_join == where else 0
 
         self.motion = nn.ModuleDict({
-            name: _MotionPath(image_channels, action_channels("motion", "input"), action_channels("motion", "bottleneck"),
-                              widths, encoder_kernels, convlstm_channels, convlstm_layers, kernel_size,
-                              convlstm_activation)
+            name: _MotionPath(image_channels, action_channels("motion", "input"),
+                              action_channels("motion", "bottleneck"), widths, encoder_kernels, convlstm_channels,
+                              convlstm_layers, kernel_size, convlstm_activation)
             for name in motion_inputs
         })
         self.content = ConvEncoder(image_channels + action_channels("content", "input"), widths, encoder_kernels)

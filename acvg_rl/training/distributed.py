@@ -43,6 +43,13 @@ def broadcast_parameters(module: nn.Module, info: DistInfo) -> None:
             dist.broadcast(tensor.data, src=0)
 
 
+def broadcast_buffers(module: nn.Module | None, info: DistInfo) -> None:
+    """Give every replica rank 0's buffers (BatchNorm running statistics), as DDP does."""
+    if info.enabled and module is not None:
+        for tensor in module.buffers():
+            dist.broadcast(tensor.data, src=0)
+
+
 def average_gradients(parameters: list[nn.Parameter], info: DistInfo) -> None:
     """All-reduce and average the gradients, so every replica takes the same step."""
     if not info.enabled:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
 import time
 from collections.abc import Callable
@@ -84,8 +85,19 @@ class Trainer:
     def finished(self) -> bool:
         return self.phase_index >= len(self.config.phases)
 
+    def fingerprint(self) -> str:
+        """A hash of this replica's weights: data-parallel replicas must agree bit for bit."""
+        h = hashlib.sha256()
+        for module in (self.world_model, self.discriminator):
+            for v in (module.state_dict().values() if module is not None else []):
+                h.update(v.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+        return h.hexdigest()
+
     def state_dict(self) -> dict[str, Any]:
         rng = D.gather_objects(torch.get_rng_state(), self.dist)
+        fingerprints = D.gather_objects(self.fingerprint(), self.dist)
+        if len(set(fingerprints)) > 1:
+            raise RuntimeError(f"data-parallel replicas diverged at step {self.global_step}: {fingerprints}")
         return {
             "model": self.world_model.state_dict(),
             "discriminator": self.discriminator.state_dict() if self.discriminator is not None else {},
@@ -95,6 +107,7 @@ class Trainer:
             "step": self.step,
             "global_step": self.global_step,
             "rng": rng,
+            "replica_fingerprints": fingerprints,
             "world_size": self.dist.world_size,
             **self.config.extra_state,
         }
@@ -182,6 +195,8 @@ class Trainer:
             if c.grad_clip:
                 torch.nn.utils.clip_grad_norm_(params[name], c.grad_clip)
             opt.step()
+        D.broadcast_buffers(self.world_model, self.dist)
+        D.broadcast_buffers(self.discriminator, self.dist)
         values["loss_model"] = sum(values[k] for k in MODEL_TERMS if k in values)
         values["update_discriminator"], values["update_generator"] = float(update_d), float(update_g)
         return values

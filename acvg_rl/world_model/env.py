@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded, Composite, Unbounded
@@ -41,6 +41,9 @@ class ImaginationEnv(ModelBasedEnvBase):
     Keys: observations "frame" x~_t (in [-1, 1]), "flow" o~_t, "held_action" a_{K-1}, "latent" chi~_t,
     "action_pred" a~_t (with an actor) and the recurrent ("generator", *) / ("actor", *) tensors
     (the latter two are also the state spec). Action "action"; "reward", "done", "terminated".
+
+    For torchrl's planners (CEMPlanner, MPPIPlanner) build it with batch_size=[]: they size candidate
+    actions from the action spec's shape, so the spec must carry no batch dims; a batched context still works.
     """
 
     def __init__(

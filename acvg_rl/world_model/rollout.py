@@ -152,6 +152,11 @@ class WorldModel(nn.Module):
         out.set("action", torch.stack(actions, dim=len(lead)))
         return out
 
+    def forward(self, context: TensorDictBase, horizon: int, action_mode: str = "closed_loop",
+                future_actions: torch.Tensor | None = None) -> TensorDict:
+        """Same as `rollout` (so wrappers that call the module, e.g. DDP, run the rollout)."""
+        return self.rollout(context, horizon, action_mode, future_actions)
+
     def step_module(self) -> "WorldModelStep":
         """This model's one-step transition as a TensorDictModule (what the imagination env runs)."""
         return WorldModelStep(self)

@@ -1,0 +1,165 @@
+"""Networks: shapes at 64 and 128, every model name, tensordict wrappers, registry errors."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from acvg_rl.models import (
+    ACTION_CONDITIONED,
+    MODEL_NAMES,
+    PARAMETER_FREE,
+    Actor,
+    ConvLSTM,
+    Generator,
+    build_discriminator,
+    build_world_model,
+)
+
+TINY = {"widths": (4, 8, 16), "encoder_kernels": (3, 3, 3)}
+
+
+def make_context(batch: int, k: int, size: int, action_dim: int = 2) -> TensorDict:
+    frames = torch.rand(batch, k, 3, size, size) * 2 - 1
+    flow = torch.zeros_like(frames)
+    flow[:, 1:] = frames[:, 1:] - frames[:, :-1]
+    return TensorDict({"frame": frames, "flow": flow, "action": torch.randn(batch, k, action_dim)}, [batch, k])
+
+
+def test_default_acvg_shapes_64():
+    """The official configuration (32/64/128 widths, ConvLSTM 128, 1/8 bottleneck) at 64x64."""
+    wm = build_world_model("acvg", image_size=64).eval()
+    assert wm.generator.latent_shape == (128, 8, 8)
+    assert wm.generator.motion["velocity"].lstm.hidden_channels == (128,)
+    with torch.no_grad():
+        out = wm.rollout(make_context(1, 2, 64), horizon=2)
+    assert out.batch_size == (1, 2)
+    assert out["frame"].shape == (1, 2, 3, 64, 64)
+    assert out["latent"].shape == (1, 2, 128, 8, 8)
+    assert out["action"].shape == (1, 2, 2)
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+@pytest.mark.parametrize("size,batch", [(64, 1), (64, 2), (128, 2)])
+def test_every_model_shapes(name, size, batch):
+    wm = build_world_model(name, image_size=size, **TINY).eval()
+    with torch.no_grad():
+        out = wm.rollout(make_context(batch, 2, size), horizon=2)
+    assert out.batch_size == (batch, 2)
+    assert out["frame"].shape == (batch, 2, 3, size, size)
+    assert out["flow"].shape == (batch, 2, 3, size, size)
+    assert out["action"].shape == (batch, 2, 2)
+    assert out["frame"].abs().max() <= 1.0
+    assert wm.has_actor == (name == "acvg")
+    assert wm.action_conditioned == (name in ACTION_CONDITIONED)
+    if name in PARAMETER_FREE:
+        assert sum(p.numel() for p in wm.parameters()) == 0
+        assert "latent" not in out.keys()
+    else:
+        assert out["latent"].shape == (batch, 2, 16, size // 8, size // 8)
+    if wm.has_actor:
+        assert out["action_pred"].shape == (batch, 2, 2)
+
+
+def test_generator_step_and_td_module():
+    gen = Generator(image_size=32, convlstm_layers=2, **TINY)
+    assert gen.state_names == ("velocity_h0", "velocity_c0", "velocity_h1", "velocity_c1")
+    state = gen.init_state(2)
+    frame, flow, action = torch.rand(2, 3, 32, 32), torch.zeros(2, 3, 32, 32), torch.zeros(2, 2)
+    nxt, latent, new_state = gen.step(frame, flow, action, state)
+    assert nxt.shape == (2, 3, 32, 32) and latent.shape == (2, 16, 4, 4)
+    assert [s.shape for s in new_state] == [(2, 16, 4, 4)] * 4
+    td = TensorDict({"frame": frame, "flow": flow, "action": action,
+                     "generator": dict(zip(gen.state_names, state))}, [2])
+    gen.td_module()(td)
+    torch.testing.assert_close(td["next", "frame"], nxt)
+    torch.testing.assert_close(td["next", "generator", "velocity_c1"], new_state[3])
+    # Leading dims: a [2, 3] batch through the flat forward equals the per-sample step.
+    td6 = td.select("frame", "flow", "action", "generator").unsqueeze(1).expand(2, 3).clone()
+    gen.td_module()(td6)
+    torch.testing.assert_close(td6["next", "frame"][:, 1], nxt)
+
+
+@pytest.mark.parametrize("join", ["bottleneck", "input"])
+@pytest.mark.parametrize("name", ["acvg", "acpnet"])
+def test_action_join(name, join):
+    wm = build_world_model(name, image_size=32, action_join=join, **TINY)
+    gen = wm.generator
+    path_conv = (gen.motion["velocity"].encoder if name == "acvg" else gen.content).stages[0][0]
+    assert path_conv.in_channels == 3 + (2 if join == "input" else 0)
+    out = wm.rollout(make_context(1, 2, 32), horizon=2, action_mode="fixed")
+    assert out["frame"].shape == (1, 2, 3, 32, 32)
+
+
+def test_conv_lstm_resume_and_td_module():
+    lstm = ConvLSTM(5, hidden_channels=[6, 7], num_layers=2, kernel_size=3, activation="tanh")
+    xs = torch.randn(4, 1, 5, 8, 8)
+    state = lstm.init_state(1, 8, 8)
+    outs = []
+    for x in xs:
+        out, *state = lstm(x, *state)
+        outs.append(out)
+    # Resume from a saved state: run 2 steps, keep the state in a tensordict, run the other 2 from it.
+    module = lstm.td_module(in_key="x", out_key="h", state_key="s")
+    td = TensorDict({"s": dict(zip(lstm.state_names, lstm.init_state(1, 8, 8)))}, [1])
+    for t, x in enumerate(xs):
+        td["x"] = x
+        module(td)
+        td["s"] = td["next", "s"]
+        torch.testing.assert_close(td["h"], outs[t])
+    assert outs[-1].shape == (1, 7, 8, 8)
+
+
+@pytest.mark.parametrize("bound", [None, 2.2])
+def test_actor(bound):
+    actor = Actor(action_dim=2, latent_shape=(16, 4, 4), action_bound=bound).eval()
+    assert actor.hidden == 2  # the official LSTMCell has a_dim units
+    h, c = actor.init_state(3)
+    a, (h, c) = actor.step(torch.randn(3, 2), torch.randn(3, 16, 4, 4) * 100, (h, c))
+    assert a.shape == (3, 2) and h.shape == (3, 2)
+    if bound is not None:
+        assert a.abs().max() <= bound
+    td = TensorDict({"action": torch.randn(3, 2), "next": {"latent": torch.randn(3, 16, 4, 4)},
+                     "actor": {"h": h, "c": c}}, [3])
+    actor.td_module()(td)
+    assert td["next", "action_pred"].shape == (3, 2)
+
+
+@pytest.mark.parametrize("size", [64, 128])
+def test_discriminator(size):
+    disc = build_discriminator(image_size=size, num_frames=4, widths=(4, 8, 4, 4))
+    frames = torch.rand(2, 4, 3, size, size) * 2 - 1
+    logits = disc(frames)
+    assert logits.shape == (2,)
+    td = TensorDict({"frame": frames}, [2])
+    assert disc.td_module()(td)["logit"].shape == (2,)
+    with pytest.raises(ValueError, match="expected frames"):
+        disc(frames[:, :3])
+
+
+def test_parameter_free_references():
+    ctx = make_context(2, 3, 32)
+    copy = build_world_model("copy_last", image_size=32).rollout(ctx, horizon=3)
+    last = ctx["frame"][:, -1:]
+    torch.testing.assert_close(copy["frame"], last.expand(-1, 3, -1, -1, -1))
+    lin = build_world_model("linear", image_size=32).rollout(ctx, horizon=3)
+    o = ctx["flow"][:, -1]
+    x1 = (ctx["frame"][:, -1] + o).clamp(-1, 1)
+    torch.testing.assert_close(lin["frame"][:, 0], x1)
+    torch.testing.assert_close(lin["frame"][:, 1], (x1 + (x1 - ctx["frame"][:, -1])).clamp(-1, 1))
+
+
+def test_registry_errors_and_kwargs():
+    with pytest.raises(ValueError, match="unknown model"):
+        build_world_model("nope")
+    with pytest.raises(TypeError, match="unknown world-model kwargs"):
+        build_world_model("acvg", image_size=32, width=3)
+    with pytest.raises(ValueError, match="multiple of"):
+        build_world_model("mcnet", image_size=36, **TINY)
+    wm = build_world_model("acvg", image_size=32, convlstm_channels=12, convlstm_layers=2, actor_hidden=5,
+                           actor_norm="none", convlstm_activation="tanh", **TINY)
+    assert wm.generator.motion["velocity"].lstm.hidden_channels == (12, 12)
+    assert wm.actor.hidden == 5
+    # VANet has a second (acceleration) motion path and keeps o_{t-1} in its state.
+    vanet = build_world_model("vanet", image_size=32, **TINY)
+    assert set(vanet.generator.motion) == {"velocity", "acceleration"}
+    assert vanet.generator.state_names[-1] == "prev_flow"

@@ -1,0 +1,190 @@
+"""WorldModel.rollout: action modes, causality, action sensitivity, stepwise = batched, gradients."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from acvg_rl.models import ACTION_CONDITIONED, MODEL_NAMES, build_world_model
+
+TINY = {"widths": (4, 8, 16), "encoder_kernels": (3, 3, 3)}
+S, K, T = 32, 3, 4
+
+
+def make_context(batch: int = 2, k: int = K) -> TensorDict:
+    frames = torch.rand(batch, k, 3, S, S) * 2 - 1
+    flow = torch.zeros_like(frames)
+    flow[:, 1:] = frames[:, 1:] - frames[:, :-1]
+    return TensorDict({"frame": frames, "flow": flow, "action": torch.randn(batch, k, 2)}, [batch, k])
+
+
+def model(name: str):
+    return build_world_model(name, image_size=S, **TINY).eval()
+
+
+@pytest.fixture(scope="module")
+def models():
+    torch.manual_seed(0)
+    return {name: model(name) for name in MODEL_NAMES}
+
+
+def test_action_modes_pairing(models):
+    ctx, future = make_context(), torch.randn(2, T, 2)
+    acvg = models["acvg"]
+    fixed = acvg.rollout(ctx, T, "fixed")
+    torch.testing.assert_close(fixed["action"], ctx["action"][:, -1:].expand(-1, T, -1))
+    given = acvg.rollout(ctx, T, "given", future_actions=future)
+    torch.testing.assert_close(given["action"], future)
+    closed = acvg.rollout(ctx, T, "closed_loop")
+    torch.testing.assert_close(closed["action"], closed["action_pred"])
+    # a~_K comes from the context alone, so it is the same in every mode; so is x~_K.
+    torch.testing.assert_close(closed["action_pred"][:, 0], given["action_pred"][:, 0])
+    torch.testing.assert_close(closed["frame"][:, 0], fixed["frame"][:, 0])
+    # Playing the actor's own predictions as given actions reproduces the closed loop.
+    replay = acvg.rollout(ctx, T, "given", future_actions=closed["action"])
+    torch.testing.assert_close(replay["frame"], closed["frame"])
+    # Without an actor, closed_loop holds a_{K-1}.
+    fa = models["acvg_fa"]
+    torch.testing.assert_close(fa.rollout(ctx, T)["frame"], fa.rollout(ctx, T, "fixed")["frame"])
+
+
+def test_flow_is_frame_difference(models):
+    ctx = make_context()
+    out = models["mcnet"].rollout(ctx, T)
+    torch.testing.assert_close(out["flow"][:, 0], out["frame"][:, 0] - ctx["frame"][:, -1])
+    torch.testing.assert_close(out["flow"][:, 1:], out["frame"][:, 1:] - out["frame"][:, :-1])
+
+
+@pytest.mark.parametrize("name", ["acvg", "acpnet", "vanet", "mcnet"])
+def test_causal_in_given_actions(models, name):
+    """x~_{K+i} and a~_{K+i} depend on given actions a_K..a_{K+i-1} only."""
+    wm, ctx = models[name], make_context()
+    future = torch.randn(2, T, 2)
+    base = wm.rollout(ctx, T, "given", future_actions=future)
+    for j in range(T):
+        changed = future.clone()
+        changed[:, j:] += 3.0
+        out = wm.rollout(ctx, T, "given", future_actions=changed)
+        torch.testing.assert_close(out["frame"][:, :j + 1], base["frame"][:, :j + 1], rtol=0, atol=0)
+        if wm.has_actor:
+            torch.testing.assert_close(out["action_pred"][:, :j + 1], base["action_pred"][:, :j + 1], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", ["acvg", "vanet", "linear"])
+def test_causal_in_context(models, name):
+    """Warm-up predictions: x~_{t+1} from the generator's step t ignores frames, flows, actions after t."""
+    gen, ctx = models[name].generator, make_context(1, 5)
+
+    def one_step_predictions(c):
+        state, preds = gen.init_state(1), []
+        for t in range(5):
+            nxt, _, state = gen.step(c["frame"][:, t], c["flow"][:, t], c["action"][:, t], state)
+            preds.append(nxt)
+        return torch.stack(preds, 1)
+
+    base = one_step_predictions(ctx)
+    for t in range(4):
+        changed = ctx.clone()
+        changed["frame"][:, t + 1:] = torch.rand_like(changed["frame"][:, t + 1:])
+        changed["flow"][:, t + 1:] = torch.rand_like(changed["flow"][:, t + 1:])
+        changed["action"][:, t + 1:] += 3.0
+        out = one_step_predictions(changed)
+        torch.testing.assert_close(out[:, :t + 1], base[:, :t + 1], rtol=0, atol=0)
+        assert not torch.equal(out[:, t + 1], base[:, t + 1])
+    # The rollout of a truncated context equals the warm-up of the full one up to that point.
+    short = models[name].rollout(ctx[:, :3], 1, "fixed")
+    torch.testing.assert_close(short["frame"][:, 0], base[:, 2])
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_action_sensitivity(models, name):
+    wm, ctx = models[name], make_context()
+    a = wm.rollout(ctx, T, "given", future_actions=torch.zeros(2, T, 2))
+    b = wm.rollout(ctx, T, "given", future_actions=torch.full((2, T, 2), 2.0))
+    torch.testing.assert_close(a["frame"][:, 0], b["frame"][:, 0], rtol=0, atol=0)  # x~_K: context only
+    if name in ACTION_CONDITIONED:
+        assert (a["frame"][:, 1:] - b["frame"][:, 1:]).abs().amax(dim=(2, 3, 4)).min() > 1e-6
+    else:
+        torch.testing.assert_close(a["frame"], b["frame"], rtol=0, atol=0)
+    # The last context action a_{K-1} already shapes x~_K for action-conditioned models.
+    ctx2 = ctx.clone()
+    ctx2["action"][:, -1] += 2.0
+    c = wm.rollout(ctx2, 1, "fixed")["frame"]
+    assert (not torch.equal(c, a["frame"][:, :1])) == (name in ACTION_CONDITIONED)
+
+
+@pytest.mark.parametrize("name", ["acvg", "vanet", "copy_last"])
+@pytest.mark.parametrize("mode", ["closed_loop", "fixed", "given"])
+def test_stepwise_equals_batched(models, name, mode):
+    wm, ctx = models[name], make_context()
+    future = torch.randn(2, T, 2) if mode == "given" else None
+    batched = wm.rollout(ctx, T, mode, future_actions=future)
+    state = wm.init_state(ctx)
+    frames, actions = [state["frame"]], []
+    for i in range(T):
+        if mode == "given":
+            action = future[:, i]
+        elif mode == "fixed" or not wm.has_actor:
+            action = state["held_action"]
+        else:
+            action = state["action_pred"]
+        actions.append(action)
+        if i < T - 1:
+            state, pred = wm.step(state.clone(), None if mode == "closed_loop" else action)
+            frames.append(pred["frame"])
+    torch.testing.assert_close(torch.stack(frames, 1), batched["frame"])
+    torch.testing.assert_close(torch.stack(actions, 1), batched["action"])
+
+
+def test_leading_dims_and_unbatched(models):
+    wm = models["acvg"]
+    ctx = make_context(6)
+    flat = wm.rollout(ctx, 2)
+    nested = wm.rollout(ctx.reshape(2, 3, K), 2)
+    assert nested.batch_size == (2, 3, 2)
+    torch.testing.assert_close(nested.reshape(6, 2)["frame"], flat["frame"])
+    single = wm.rollout(ctx[0], 2)
+    assert single.batch_size == (2,)
+    torch.testing.assert_close(single["frame"], flat["frame"][0])
+
+
+def test_resume_from_state(models):
+    wm = models["vanet"]
+    state = wm.init_state(make_context())
+    a, _ = wm.step(state.clone())
+    b, _ = wm.step(state.clone())
+    torch.testing.assert_close(a["frame"], b["frame"], rtol=0, atol=0)
+    assert set(state.keys(True, True)) == {k if isinstance(k, str) else tuple(k) for k in wm.state_keys}
+
+
+def test_gradients_flow():
+    torch.manual_seed(0)
+    wm = model("acvg")
+    ctx = make_context()
+    # Phase 1: fixed mode trains the generator.
+    wm.rollout(ctx, 3, "fixed")["frame"].square().mean().backward()
+    assert wm.generator.decoder.head.weight.grad.abs().sum() > 0
+    wm.zero_grad()
+    # Phase 2/3: the closed loop carries gradients into the actor, through the frames too.
+    out = wm.rollout(ctx, 3, "closed_loop")
+    out["action"].square().mean().backward(retain_graph=True)
+    assert wm.actor.mlp[0].weight.grad.abs().sum() > 0
+    wm.zero_grad()
+    out["frame"][:, -1].square().mean().backward()
+    assert wm.actor.mlp[0].weight.grad.abs().sum() > 0  # a~_t fed back into the generator
+    assert wm.generator.motion["velocity"].lstm.cells[0].conv.weight.grad.abs().sum() > 0
+
+
+def test_rollout_errors(models):
+    wm, ctx = models["acvg"], make_context()
+    with pytest.raises(ValueError, match="action_mode"):
+        wm.rollout(ctx, 2, "open")
+    with pytest.raises(ValueError, match="needs future_actions"):
+        wm.rollout(ctx, 2, "given")
+    with pytest.raises(ValueError, match="future_actions must be"):
+        wm.rollout(ctx, 3, "given", future_actions=torch.zeros(2, 2, 2))
+    with pytest.raises(ValueError, match="only read"):
+        wm.rollout(ctx, 2, "fixed", future_actions=torch.zeros(2, 2, 2))
+    with pytest.raises(KeyError, match="lacks"):
+        wm.rollout(ctx.exclude("flow"), 2)
+    with pytest.raises(ValueError, match="context 'frame'"):
+        build_world_model("acvg", image_size=64, **TINY).rollout(ctx, 2)

@@ -1,0 +1,120 @@
+"""recipes/train_acvg.py end to end (debug preset): the run folder, SIGKILL + resume equivalence,
+two-process data parallel training, and a baseline."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from synthetic import build_panning_dataset
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "recipes" / "train_acvg.py"
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return build_panning_dataset(tmp_path_factory.mktemp("data") / "panning")
+
+
+def _args(dataset, run_dir, *extra):
+    return ["preset=debug", "data=built", f"data.path={dataset}", "data.image_size=32", f"run_dir={run_dir}",
+            "num_threads=1", *extra]
+
+
+def _env(tmp_path):
+    return {**os.environ, "ACVG_DATA_DIR": str(tmp_path / "datasets"), "OMP_NUM_THREADS": "1"}
+
+
+def _train(dataset, run_dir, *extra, tmp_path, check=True):
+    proc = subprocess.run([sys.executable, str(RECIPE), *_args(dataset, run_dir, *extra)], cwd=ROOT,
+                          env=_env(tmp_path), capture_output=True, text=True, timeout=600)
+    if check:
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def _scalars(run_dir, name):
+    """{step: value} from a torchrl CSV log; a step logged twice (before a kill and after the resume)
+    keeps its last value."""
+    path = Path(run_dir) / "logs" / "scalars" / f"{name}.csv"
+    with open(path) as f:
+        return {int(step): float(value) for step, value in csv.reader(f)}
+
+
+def test_debug_run_writes_the_run_folder(dataset, tmp_path):
+    run = tmp_path / "run"
+    proc = _train(dataset, run, tmp_path=tmp_path)
+    for name in ("config.yaml", "model.pt", "eval.json", "run.rrd", "metrics_per_frame.png", "example.png"):
+        assert (run / name).exists(), name
+    assert list((run / "checkpoints").glob("ckpt_*.pt"))
+    for phase in ("generator", "actor", "dual"):
+        assert _scalars(run, f"{phase}/loss_model")
+    assert "copy_last" in proc.stdout and "held-out test split" in proc.stdout
+    state = torch.load(sorted((run / "checkpoints").glob("ckpt_*.pt"))[-1], weights_only=True)
+    assert state["phase"] == "done"
+
+
+def test_sigkill_mid_phase_then_resume_equals_uninterrupted(dataset, tmp_path):
+    extra = ("phases.generator.iterations=40", "phases.actor.iterations=4", "phases.dual.iterations=4",
+             "checkpoint_every=10", "eval.enabled=false", "record.enabled=false")
+    full = tmp_path / "full"
+    _train(dataset, full, *extra, tmp_path=tmp_path)
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, str(RECIPE), *_args(dataset, killed, *extra)], cwd=ROOT,
+                            env=_env(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    first = killed / "checkpoints" / "ckpt_00000000.pt.sha256"  # written at step 10 of the generator phase
+    while not first.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed mid-phase"
+    state = torch.load(sorted((killed / "checkpoints").glob("ckpt_*.pt"))[-1], weights_only=True)
+    assert state["phase"] == "generator" and state["step"] < 40  # killed mid-phase
+
+    out = _train(dataset, killed, *extra, "resume=true", tmp_path=tmp_path)
+    assert "resumed from" in out.stdout
+    for phase in ("generator", "actor", "dual"):
+        assert _scalars(killed, f"{phase}/loss_model") == _scalars(full, f"{phase}/loss_model"), phase
+    a = torch.load(full / "model.pt", weights_only=True)["model"]
+    b = torch.load(killed / "model.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_two_process_data_parallel_replicas_stay_identical(dataset, tmp_path):
+    run = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(RECIPE),
+           *_args(dataset, run, "eval.enabled=false", "record.enabled=false")]
+    proc = subprocess.run(cmd, cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    checkpoints = sorted((run / "checkpoints").glob("ckpt_*.pt"))
+    assert checkpoints
+    for path in checkpoints:
+        state = torch.load(path, weights_only=True)
+        assert state["world_size"] == 2
+        assert len(set(state["replica_fingerprints"])) == 1  # identical weights on both ranks
+        assert not torch.equal(state["rng"][0], state["rng"][1])  # each rank samples its own windows
+
+
+def test_a_baseline_without_actor_trains_phase_one_only(dataset, tmp_path):
+    run = tmp_path / "mcnet"
+    proc = _train(dataset, run, "model=mcnet", "record.enabled=false", tmp_path=tmp_path)
+    assert _scalars(run, "generator/loss_model")
+    assert not (run / "logs" / "scalars" / "actor").exists()
+    assert "mcnet" in proc.stdout
+
+
+def test_bad_data_path_is_one_line_error(tmp_path):
+    proc = subprocess.run([sys.executable, str(RECIPE), "preset=debug", "data=built", f"data.path={tmp_path}/nope",
+                           f"run_dir={tmp_path}/run"], cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr and "not a built dataset" in proc.stderr
