@@ -29,7 +29,7 @@ from acvg_rl.world_model import ImaginationEnv
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--model", default="acvg", choices=MODEL_NAMES)
-    p.add_argument("--checkpoint", default=None, help="torch file with {'model': state_dict}")
+    p.add_argument("--checkpoint", default=None, help="a run's model.pt (recipes/train_acvg.py), or any torch file with {'model': state_dict}")
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--widths", default="32,64,128", help="encoder widths, comma-separated")
     p.add_argument("--context", type=int, default=5, help="K context frames")
@@ -86,10 +86,16 @@ def main(argv: list[str] | None = None) -> dict:
     torch.manual_seed(args.seed)
     device = torch.device(args.device)
 
-    widths = tuple(int(w) for w in args.widths.split(","))
-    model = build_world_model(args.model, image_size=args.image_size, action_dim=2, widths=widths).to(device)
-    if args.checkpoint:
-        model.load_state_dict(torch.load(args.checkpoint, map_location=device, weights_only=True)["model"])
+    checkpoint = torch.load(args.checkpoint, map_location=device, weights_only=True) if args.checkpoint else {}
+    if "model_name" in checkpoint:  # a run's model.pt (recipes/train_acvg.py) says how it was built
+        args.model, args.image_size = checkpoint["model_name"], checkpoint["image_size"]
+        model = build_world_model(args.model, args.image_size, checkpoint["action_dim"], **checkpoint["model_kwargs"])
+    else:
+        widths = tuple(int(w) for w in args.widths.split(","))
+        model = build_world_model(args.model, image_size=args.image_size, action_dim=2, widths=widths)
+    model = model.to(device)
+    if checkpoint:
+        model.load_state_dict(checkpoint["model"])
     model.eval()
 
     context, goal, source = make_context(args.image_size, args.context, args.steps, args.seed,

@@ -33,8 +33,6 @@ from acvg_rl.data.errors import DataError
 from acvg_rl.data.preprocess import clip_bounds, preprocess_episode, resize_frames
 from acvg_rl.data.transforms import frames_to_float
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 def make_episode(i: int, length: int, split: str = "train", *, size: int = 16, action_dim: int = 2,
                  seed: int | None = None, time_step: float = 0.1) -> Episode:
@@ -278,11 +276,26 @@ def test_existing_dataset_needs_overwrite(tmp_path):
     assert read_metadata(out)["num_frames"] == 30
 
 
+def test_build_never_replaces_a_folder_that_is_not_a_dataset(tmp_path):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("precious")
+    for overwrite in (False, True):
+        with pytest.raises(DataError, match="not a dataset folder"):
+            build_quiet([make_episode(0, 20)], folder, overwrite=overwrite)
+        assert (folder / "notes.txt").read_text() == "precious"
+    (tmp_path / "empty").mkdir()  # an empty folder is fine
+    assert read_metadata(build_quiet([make_episode(0, 20)], tmp_path / "empty"))["num_frames"] == 20
+
+
 def test_read_metadata_rejects_non_datasets(tmp_path):
     with pytest.raises(DataError, match="metadata.json is missing"):
         read_metadata(tmp_path)
     (tmp_path / METADATA_FILE).write_text("{not json")
     with pytest.raises(DataError, match="not valid JSON"):
+        read_metadata(tmp_path)
+    (tmp_path / METADATA_FILE).write_text("[]")
+    with pytest.raises(DataError, match="JSON object"):
         read_metadata(tmp_path)
     (tmp_path / METADATA_FILE).write_text(json.dumps({"format_version": 999}))
     with pytest.raises(DataError, match="format_version"):

@@ -60,7 +60,10 @@ def main(argv: list[str] | None = None) -> int:
                                test_window=args.test_window)
         episodes = iter_episodes(args.format, args.input, num_train_frames=args.num_train_frames,
                                  num_test_frames=args.num_test_frames, image_size=args.image_size, seed=args.seed)
-        out = build_dataset(episodes, args.output, options, overwrite=args.overwrite)
+        # progress bars only on a terminal: in a log or a pipe they would interleave with the warning
+        # and error lines (and break the one-line error promised above)
+        out = build_dataset(episodes, args.output, options, overwrite=args.overwrite,
+                            progress=sys.stderr.isatty())
         print(json.dumps(info(out)))
         return 0
     except (DataError, OSError) as e:

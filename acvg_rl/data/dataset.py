@@ -78,6 +78,10 @@ def build_dataset(
     output = Path(output)
     if (output / METADATA_FILE).exists() and not overwrite:
         raise DataError(f"{output}: a complete dataset is already there; pass overwrite=True (--overwrite) to rebuild")
+    if output.exists() and not (output / METADATA_FILE).exists() and (not output.is_dir() or any(output.iterdir())):
+        # the build replaces the output folder at the end: never delete something that is not a dataset
+        raise DataError(f"{output}: exists and is not a dataset folder; refusing to replace it "
+                        f"(choose a new or empty folder)")
     partial = output.parent / f".{output.name}.partial"
     if partial.exists():
         shutil.rmtree(partial)  # a build that was killed: start it again
@@ -180,6 +184,8 @@ def read_metadata(root: str | Path) -> dict[str, Any]:
         metadata = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise DataError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(metadata, dict):
+        raise DataError(f"{path}: expected a JSON object, got {type(metadata).__name__}")
     if metadata.get("format_version") != FORMAT_VERSION:
         raise DataError(f"{path}: format_version {metadata.get('format_version')}, expected {FORMAT_VERSION}")
     return metadata

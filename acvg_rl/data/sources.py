@@ -47,6 +47,11 @@ def iter_episodes(
 
 
 def _record_gym(record_episodes, env_id: str, num_train: int, num_test: int, length: int, seed: int) -> Iterator[Episode]:
-    for split, frames, offset in (("train", num_train, 0), ("test", num_test, 1_000_000)):
-        n = max(1, -(-frames // length))
-        yield from record_episodes(env_id, None, n, length, split=split, seed=seed + offset)
+    import gymnasium as gym
+
+    try:
+        for split, frames, offset in (("train", num_train, 0), ("test", num_test, 1_000_000)):
+            n = max(1, -(-frames // length))
+            yield from record_episodes(env_id, None, n, length, split=split, seed=seed + offset)
+    except gym.error.Error as e:  # unknown id, missing extra (pygame, box2d, ...): bad input, not a crash
+        raise DataError(f"gym:{env_id}: {e}") from None

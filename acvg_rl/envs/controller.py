@@ -25,7 +25,8 @@ class ScriptedController:
     It reads the columns of the frame the env just rendered (wall distance and what was hit, see
     `EgoCorridorEnv.view`) and the pedestrians visible in it: it keeps to the corridor's centre from the
     left/right wall distances, slows and stops for a pedestrian ahead, and at a junction (an opening seen on
-    a side, or a wall ahead) turns toward a yellow marker doorway it saw, else picks an open way at random.
+    a side, or a wall ahead) turns toward the side of the yellow marker doorway it saw on the way (nine
+    times in ten), else picks an open way at random; blocked with nothing open, it turns on the spot.
     Odometry (the privileged pose) only tracks distance driven, heading errors and being stuck. Commands
     are low-pass filtered and rate limited, with a slow random speed modulation, so they change smoothly
     but are never constant for long.
@@ -45,7 +46,7 @@ class ScriptedController:
         self.turn_side = 0
         self.approach = 0.0
         self.target = 0.0
-        self.cue, self.cue_age = 0, math.inf
+        self.cue, self.cue_age = 0, math.inf  # the side (+1 left, -1 right) of the last doorway seen
         self.recover_steps = 0
         self.speed_noise = float(self.rng.normal())
         self.turn_noise = 0.0
@@ -86,9 +87,13 @@ class ScriptedController:
         fwd, lat = hits.dist * np.cos(angles), hits.dist * np.sin(angles)
         in_path = np.abs(lat) < env.robot_radius + 0.1
         front = float(fwd[in_path].min()) if in_path.any() else float(fwd.max())
+        # Side clearance across the corridor axis (not the robot's own lateral axis, which would make a
+        # robot angled toward the centre line think itself centred).
+        theta = float(env.pose[2])
+        across = hits.dist * np.sin(angles + (theta - round(theta / (math.pi / 2)) * (math.pi / 2)))
         outer = np.abs(angles) >= 0.75 * np.abs(angles).max()
-        left = lat[outer & (angles > 0)]
-        right = -lat[outer & (angles < 0)]
+        left = across[outer & (angles > 0)]
+        right = -across[outer & (angles < 0)]
         left_space = float(np.sort(left)[len(left) // 2]) if len(left) else math.inf  # a median
         right_space = float(np.sort(right)[len(right) // 2]) if len(right) else math.inf
         marker = hits.decor == DECOR_MARKER
@@ -96,7 +101,7 @@ class ScriptedController:
         if marker.any():
             near = marker & (hits.dist < hits.dist[marker].min() + 0.4)  # the nearest doorway, if several
             side = float(np.mean(angles[near]))
-            cue = 0 if abs(side) < 0.12 else (1 if side > 0 else -1)
+            cue = None if abs(side) < 0.03 else (1 if side > 0 else -1)
         peds = env.visible_pedestrians()
         ahead = peds[(np.abs(peds[:, 1]) < 0.45) & (peds[:, 0] < 2.5)] if len(peds) else peds
         return {"front": front, "left_space": left_space, "right_space": right_space, "cue": cue,
@@ -111,8 +116,10 @@ class ScriptedController:
     def _speed(self, sight: dict[str, Any]) -> float:
         """Cruise speed modulated slowly, and reduced for a wall or a pedestrian ahead."""
         v = self.cruise_speed * (0.75 + 0.25 * math.tanh(self.speed_noise))
-        v *= min(1.0, max(0.0, (sight["front"] - 0.35) / 0.9))
-        return v * min(1.0, max(0.0, (sight["pedestrian"] - 0.6) / 0.9))
+        v *= min(1.0, max(0.0, (sight["front"] - 0.4) / 0.5))
+        # Slow from 1.6 m down to 30 % at 0.7 m, then stop: a finite-time halt, not an endless crawl.
+        ped = sight["pedestrian"]
+        return v * (0.0 if ped < 0.7 else min(1.0, 0.3 + 0.7 * (ped - 0.7) / 0.9))
 
     # -- modes: each returns the commanded (v, w) ----------------------------------------------------------
     def _cruise(self, theta: float, sight: dict[str, Any]) -> tuple[float, float]:
@@ -125,14 +132,14 @@ class ScriptedController:
         centring = 0.0
         if not (left_open or right_open):
             centring = min(0.3, max(-0.3, 0.5 * (sight["left_space"] - sight["right_space"])))
-        w = 2.0 * _wrap(axis - theta) + 2.5 * centring + self.turn_noise
+        w = 2.0 * _wrap(axis - theta) + 4.0 * centring + self.turn_noise
         return self._speed(sight), w
 
     def _decide(self, axis: float, sight: dict[str, Any], left_open: bool, right_open: bool) -> None:
         options = [side for side, is_open in ((1, left_open), (-1, right_open)) if is_open]
         straight = sight["front"] > 1.6
         cue = self.cue if self.cue_age < _CUE_MEMORY else None
-        if cue is not None and (cue in options or (cue == 0 and straight)) and self.rng.random() < 0.9:
+        if cue in options and self.rng.random() < 0.9:
             choice = cue
             self.cue_age = math.inf  # a cue serves one junction
         elif straight and (not options or self.rng.random() < (0.55 if len(options) == 2 else 0.35)):
@@ -151,11 +158,9 @@ class ScriptedController:
 
     def _approach(self, theta: float, sight: dict[str, Any]) -> tuple[float, float]:
         axis = round(theta / (math.pi / 2)) * (math.pi / 2)
-        if self.cue_age == 0 and self.cue != self.turn_side:  # a doorway came into view: follow it instead
-            if self.cue == 0 and sight["front"] > 1.6:
-                self.mode, self.cooldown, self.cue_age = "cruise", 1.6, math.inf
-                return self._cruise(theta, sight)
-            if self.cue == -self.turn_side and sight["left_space" if self.cue > 0 else "right_space"] > _OPEN:
+        # A doorway on the other side came into view (and that side is open): follow it instead.
+        if self.cue_age == 0 and self.cue == -self.turn_side:
+            if sight["left_space" if self.cue > 0 else "right_space"] > _OPEN:
                 self.turn_side, self.cue_age = self.cue, math.inf
         if self.approach <= 0 or sight["front"] < 0.6:
             self.mode, self.target = "turn", axis + self.turn_side * math.pi / 2

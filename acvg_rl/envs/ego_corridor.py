@@ -227,6 +227,13 @@ class EgoCorridorEnv(gym.Env):
                     x = nx
                 elif not self._blocked(x, y, x, ny):
                     y = ny
+                else:  # no free axis: creep up to contact, so it stops at the wall and not a step short
+                    lo, hi = 0.0, 1.0
+                    for _ in range(6):
+                        mid_f = 0.5 * (lo + hi)
+                        lo, hi = (lo, mid_f) if self._blocked(x, y, x + mid_f * (nx - x), y + mid_f * (ny - y)) \
+                            else (mid_f, hi)
+                    x, y = x + lo * (nx - x), y + lo * (ny - y)
             theta += w * h
         self.pose = np.array([x, y, (theta + math.pi) % (2 * math.pi) - math.pi])
         return blocked

@@ -9,8 +9,11 @@ import numpy as np
 
 #: Wall materials are 1..NUM_MATERIALS in `FloorPlan.walls` (0 is free floor); see the renderer's palette.
 NUM_MATERIALS = 12
-#: Decorations drawn on a wall cell's faces.
+#: What a ray sees on a wall face (`RayHits.decor`).
 DECOR_NONE, DECOR_POSTER, DECOR_MARKER = 0, 1, 2
+#: `FloorPlan.decor` bits: a marker doorway on the cell's west (x-min), east, south (y-min) or north face;
+#: a poster on every face.
+FACE_W, FACE_E, FACE_S, FACE_N, POSTER = 1, 2, 4, 8, 16
 
 _CORRIDOR_WIDTH = 2  # cells: 1 m at the default 0.5 m cell, a narrow lab corridor for a 14 cm robot
 _MATERIAL_BLOCK = 3  # wall cells of one material run in blocks, so colours change every ~1.5 m along a wall
@@ -21,7 +24,7 @@ class FloorPlan:
     """An axis-aligned grid world: wall cells with materials and decorations, plus a walking graph.
 
     walls: int16 [rows, cols] (row = y, col = x), 0 free, else a material in 1..NUM_MATERIALS.
-    decor: uint8 [rows, cols], DECOR_* per wall cell. nodes: float32 [N, 2] (x, y) metres of corridor
+    decor: uint8 [rows, cols], per wall cell FACE_* bits (marker doorways) | POSTER. nodes: float32 [N, 2] (x, y) metres of corridor
     junction centres; edges: index pairs of nodes joined by a straight free corridor (pedestrians walk them).
     """
 
@@ -79,7 +82,8 @@ class FloorPlan:
     def generate(cls, seed: int, cell_size: float = 0.5, lattice: tuple[int, int] | None = None) -> FloorPlan:
         """A random plan: a lattice of junctions joined by a spanning tree of corridors plus loops, some rooms.
 
-        Loops make dead ends rare; coloured marker doorways flank some branches of each junction.
+        Loops make dead ends rare. At each junction some branches get yellow marker doorways at the ends of
+        the other corridors' walls, on the branch's side: a cue, seen from afar, of where a turn leads.
         """
         rng = np.random.default_rng(seed)
         nx, ny = lattice if lattice is not None else (int(rng.integers(3, 5)), int(rng.integers(3, 5)))
@@ -139,7 +143,7 @@ class FloorPlan:
         near_free[:-1] |= free[1:]
         near_free[:, 1:] |= free[:, :-1]
         near_free[:, :-1] |= free[:, 1:]
-        decor[(walls > 0) & near_free & (rng.random((rows, cols)) < 0.07)] = DECOR_POSTER
+        decor[(walls > 0) & near_free & (rng.random((rows, cols)) < 0.07)] = POSTER
 
         neighbours = [[] for _ in range(nx * ny)]
         for a, b in edges:
@@ -157,7 +161,8 @@ class FloorPlan:
 
     @classmethod
     def from_ascii(cls, rows: Sequence[str], cell_size: float = 0.5) -> FloorPlan:
-        """A hand-drawn plan (tests, demos): '#' wall, '.' free, 'o' free node, 'P' poster wall, 'M' marker wall.
+        """A hand-drawn plan (tests, demos): '#' wall, '.' free, 'o' free node, 'P' poster wall, 'M' wall with
+        a marker doorway on every face. Row i is y = (i + 0.5) * cell_size, column j is x = (j + 0.5) * cell_size.
 
         Nodes on one row or column with only free cells between them are joined by an edge.
         """
@@ -166,7 +171,7 @@ class FloorPlan:
         # Deterministic material variation so hand-drawn plans are textured too.
         iy, ix = np.mgrid[0:grid.shape[0], 0:grid.shape[1]]
         walls = walls * (1 + (ix // _MATERIAL_BLOCK * 5 + iy // _MATERIAL_BLOCK * 3) % NUM_MATERIALS)
-        decor = np.where(grid == "P", DECOR_POSTER, np.where(grid == "M", DECOR_MARKER, DECOR_NONE))
+        decor = np.where(grid == "P", POSTER, np.where(grid == "M", FACE_W | FACE_E | FACE_S | FACE_N, 0))
         cells = [tuple(c) for c in np.argwhere(grid == "o")]  # (row, col)
         edges = []
         for a in range(len(cells)):
@@ -181,19 +186,20 @@ class FloorPlan:
 
 
 def _mark_branch(walls: np.ndarray, decor: np.ndarray, here: tuple[int, int], there: tuple[int, int]) -> None:
-    """Put marker doorways on both side walls of the branch from junction `here` toward `there`.
+    """Mark the branch from junction block `here` toward `there` (block corners, in cells).
 
-    They sit two cells into the branch, so from the approach they appear on the branch's side of the view.
+    The two wall cells at the branch's mouth end the walls of the two corridors beside it; their faces
+    toward those corridors get a doorway, so a robot arriving along either sees it on the branch's side.
     """
     (x0, y0), (x1, y1) = here, there
     w = _CORRIDOR_WIDTH
-    if y0 == y1:  # horizontal branch: side walls are the rows above and below the corridor
-        col = x0 + w + 1 if x1 > x0 else x0 - 2
+    if y0 == y1:  # a branch along x: mouth corners in the rows beside the block, faces toward the block
+        col, face = (x0 + w, FACE_W) if x1 > x0 else (x0 - 1, FACE_E)
         cells = [(y0 - 1, col), (y0 + w, col)]
     else:
-        row = y0 + w + 1 if y1 > y0 else y0 - 2
+        row, face = (y0 + w, FACE_S) if y1 > y0 else (y0 - 1, FACE_N)
         cells = [(row, x0 - 1), (row, x0 + w)]
     rows, cols = walls.shape
     for r, c in cells:
         if 0 <= r < rows and 0 <= c < cols and walls[r, c]:
-            decor[r, c] = DECOR_MARKER
+            decor[r, c] |= face

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from acvg_rl.envs.floor_plan import DECOR_MARKER, DECOR_POSTER, NUM_MATERIALS, FloorPlan
+from acvg_rl.envs.floor_plan import (DECOR_MARKER, DECOR_NONE, DECOR_POSTER, FACE_E, FACE_N, FACE_S, FACE_W,
+                                     NUM_MATERIALS, POSTER, FloorPlan)
 
 # Muted indoor wall colours (RGB); style = index % 3 picks bricks, stripes or panels.
 _PALETTE = np.array([
@@ -28,9 +29,9 @@ _CEILING = np.array([[200, 200, 196], [255, 255, 236]], dtype=np.float32)
 
 @dataclass
 class RayHits:
-    """Where each ray meets a wall. dist: metres along the ray; material, decor: of the hit cell;
-    along: metres along the hit face (world y on x-faces, world x on y-faces); x_face: hit a face normal to x;
-    cell: (col, row) of the hit cell."""
+    """Where each ray meets a wall. dist: metres along the ray; material: of the hit cell; decor: DECOR_* on
+    the face hit; along: metres along that face (world y on x-faces, world x on y-faces); x_face: the face
+    is normal to x; cell: (col, row) of the hit cell (outside the plan is wall)."""
 
     dist: np.ndarray
     material: np.ndarray
@@ -71,7 +72,11 @@ def cast_rays(plan: FloorPlan, x: float, y: float, dir_x: np.ndarray, dir_y: np.
     t_hit = np.where(x_face, t_first[:n], t_first[n:])
     cell = np.where(x_face, cell_first[:n], cell_first[n:])
     along = np.where(x_face, p[1] + t_hit * dir_y, p[0] + t_hit * dir_x) * np.float32(plan.cell_size)
-    return RayHits(t_hit * np.float32(plan.cell_size), grid.material[cell], grid.decor[cell],
+    # A ray going +x meets a cell's west face, -x its east face; likewise +y south, -y north.
+    face = np.where(x_face, np.where(dir_x > 0, FACE_W, FACE_E), np.where(dir_y > 0, FACE_S, FACE_N))
+    bits = grid.decor[cell]
+    decor = np.where(bits & face, DECOR_MARKER, np.where(bits & POSTER, DECOR_POSTER, DECOR_NONE))
+    return RayHits(t_hit * np.float32(plan.cell_size), grid.material[cell], decor,
                    along.astype(np.float32), x_face, grid.cell[cell])
 
 

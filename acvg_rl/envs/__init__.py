@@ -1,0 +1,26 @@
+"""The embedded world: EgoCorridor, a first-person robot camera as a gymnasium env, its scripted
+controller and the episode recorder. Importing this package registers ``acvg_rl/EgoCorridor-v0``."""
+
+import gymnasium as gym
+
+from acvg_rl.envs.controller import ScriptedController
+from acvg_rl.envs.ego_corridor import MAX_ANGULAR_VELOCITY, MAX_LINEAR_VELOCITY, EgoCorridorEnv
+from acvg_rl.envs.floor_plan import FloorPlan
+from acvg_rl.envs.recorder import EGO_CORRIDOR_ID, record_default_dataset, record_episodes
+from acvg_rl.envs.renderer import Renderer, cast_rays
+
+if EGO_CORRIDOR_ID not in gym.registry:
+    gym.register(id=EGO_CORRIDOR_ID, entry_point="acvg_rl.envs.ego_corridor:EgoCorridorEnv", max_episode_steps=1000)
+
+__all__ = [
+    "EGO_CORRIDOR_ID",
+    "MAX_ANGULAR_VELOCITY",
+    "MAX_LINEAR_VELOCITY",
+    "EgoCorridorEnv",
+    "FloorPlan",
+    "Renderer",
+    "ScriptedController",
+    "cast_rays",
+    "record_default_dataset",
+    "record_episodes",
+]

@@ -1,0 +1,173 @@
+"""Record (video, action) episodes in the project's `Episode` format from any gymnasium env."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from acvg_rl.data.episode import Episode
+from acvg_rl.data.errors import DataError
+from acvg_rl.envs.controller import ScriptedController
+from acvg_rl.envs.ego_corridor import EgoCorridorEnv
+
+Policy = Callable[[Any, dict[str, Any]], Any]
+
+EGO_CORRIDOR_ID = "acvg_rl/EgoCorridor-v0"
+
+
+def record_episodes(
+    env: str | gym.Env,
+    policy: Policy | None,
+    num_episodes: int,
+    steps_per_episode: int,
+    split: str = "train",
+    seed: int = 0,
+    action_normalizers: Sequence[float] | None = None,
+) -> Iterator[Episode]:
+    """Run `policy(obs, info) -> action` in `env` (an id or an instance) and yield one `Episode` per reset.
+
+    Frames are the observation when it is an RGB uint8 image, else `env.render()` (an id is made with
+    render_mode="rgb_array"). Action t is the one applied at frame t; actions are clipped to a Box space
+    and divided by `action_normalizers` (default: the Box's largest finite |bound| per dimension, else 1;
+    n - 1 for Discrete(n)). The policy defaults to `ScriptedController` for EgoCorridor, else to seeded
+    random actions. An episode that terminates early is shorter. Reset seeds depend on (seed, split,
+    episode), and train and test never share one, so EgoCorridor test floor plans are unseen in training.
+    """
+    if split not in ("train", "test"):
+        raise DataError(f"split must be 'train' or 'test', got {split!r}")
+    if num_episodes < 0 or steps_per_episode < 1:
+        raise DataError(f"need num_episodes >= 0 and steps_per_episode >= 1, got {num_episodes}, {steps_per_episode}")
+    owned = isinstance(env, str)
+    if owned:
+        env = gym.make(env, render_mode="rgb_array", max_episode_steps=steps_per_episode)
+    try:
+        yield from _record(env, policy, num_episodes, steps_per_episode, split, seed, action_normalizers)
+    finally:
+        if owned:
+            env.close()
+
+
+def record_default_dataset(
+    num_train_frames: int = 20000,
+    num_test_frames: int = 4000,
+    image_size: int | tuple[int, int] = 64,
+    seed: int = 0,
+    episode_length: int = 500,
+) -> Iterator[Episode]:
+    """The synthetic default dataset: EgoCorridor driven by the scripted controller, train then test.
+
+    Each episode is a fresh floor plan; test plans come from reset seeds never used in training. The
+    last episode of a split is shortened so that each split has exactly the requested frame count.
+    """
+    env = EgoCorridorEnv(image_size=image_size)
+    try:
+        for split, frames in (("train", num_train_frames), ("test", num_test_frames)):
+            full, rest = divmod(int(frames), int(episode_length))
+            yield from record_episodes(env, None, full, episode_length, split=split, seed=seed)
+            if rest:
+                # The shortened last episode continues the split's seed sequence: episode index `full`.
+                yield from _record(env, None, 1, rest, split, seed, None, first_index=full)
+    finally:
+        env.close()
+
+
+def reset_seed(seed: int, split: str, index: int) -> int:
+    """The env reset seed of episode `index` of a split: even for train, odd for test, so never shared."""
+    return (int(seed) * 1_000_003 + int(index)) * 2 + (split == "test")
+
+
+def _record(env: gym.Env, policy: Policy | None, num_episodes: int, steps: int, split: str, seed: int,
+            action_normalizers: Sequence[float] | None, first_index: int = 0) -> Iterator[Episode]:
+    space = env.action_space
+    normalizers = _normalizers(env, space, action_normalizers)
+    env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    if policy is None and isinstance(env.unwrapped, EgoCorridorEnv):
+        policy = ScriptedController(env)
+    image_obs = _is_image_space(env.observation_space)
+    if not image_obs and env.render_mode != "rgb_array":
+        raise DataError(f"gym:{env_id}: observations are not RGB images and render_mode is "
+                        f"{env.render_mode!r}; make the env with render_mode='rgb_array'")
+    dt = _time_step(env)
+    for i in range(first_index, first_index + num_episodes):
+        episode_seed = reset_seed(seed, split, i)
+        space.seed(episode_seed)
+        if hasattr(policy, "reset"):
+            policy.reset(episode_seed)
+        obs, info = env.reset(seed=episode_seed)
+        frames, actions = [], []
+        for _ in range(steps):
+            frames.append(_frame(env, obs, image_obs, env_id))
+            action = space.sample() if policy is None else policy(obs, info)
+            action = _clip(space, action)
+            actions.append(np.asarray(action, dtype=np.float64).reshape(-1))
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        yield Episode(
+            frames=np.stack(frames),
+            actions=(np.stack(actions) / np.asarray(normalizers)).astype(np.float32),
+            source=f"gym:{env_id}",
+            episode_id=f"{env_id.replace('/', '_')}_{split}_s{seed}_{i:05d}",
+            split=split,
+            action_normalizers=tuple(float(n) for n in normalizers),
+            time_step=dt,
+            extra={"reset_seed": episode_seed},
+        )
+
+
+def _is_image_space(space: gym.Space) -> bool:
+    return (isinstance(space, gym.spaces.Box) and space.dtype == np.uint8 and len(space.shape) == 3
+            and space.shape[-1] == 3)
+
+
+def _frame(env: gym.Env, obs: Any, image_obs: bool, env_id: str) -> np.ndarray:
+    frame = np.asarray(obs if image_obs else env.render())
+    if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[-1] != 3:
+        raise DataError(f"gym:{env_id}: expected an RGB uint8 [H, W, 3] frame, got {frame.dtype} {frame.shape}")
+    return frame.copy()  # envs may reuse their buffers
+
+
+def _clip(space: gym.Space, action: Any) -> Any:
+    if isinstance(space, gym.spaces.Box):
+        return np.clip(np.asarray(action, dtype=space.dtype).reshape(space.shape), space.low, space.high)
+    return action
+
+
+def _normalizers(env: gym.Env, space: gym.Space, given: Sequence[float] | None) -> tuple[float, ...]:
+    if isinstance(space, gym.spaces.Box):
+        dims = int(np.prod(space.shape))
+        if given is None:
+            # The largest finite bound magnitude keeps normalized actions in [-1, 1] even for an asymmetric
+            # Box (for EgoCorridor that is the action-space high, (0.22, 2.84)).
+            bound = np.maximum(np.abs(space.low), np.abs(space.high)).reshape(-1).astype(np.float64)
+            given = np.where(np.isfinite(bound) & (bound > 0), bound, 1.0)
+    elif isinstance(space, gym.spaces.Discrete):
+        dims = 1
+        if given is None:
+            given = [max(1.0, abs(float(space.start)), abs(float(space.start + space.n - 1)))]
+    elif isinstance(space, gym.spaces.MultiDiscrete):
+        dims = int(np.prod(space.shape))
+        if given is None:
+            top = np.abs(space.start + space.nvec - 1).reshape(-1)
+            given = np.maximum(np.maximum(top, np.abs(space.start).reshape(-1)), 1).astype(np.float64)
+    else:
+        raise DataError(f"cannot record actions of a {type(space).__name__} space; use Box, Discrete or MultiDiscrete")
+    given = tuple(float(g) for g in np.asarray(given, dtype=np.float64).reshape(-1))
+    if len(given) != dims or not all(math.isfinite(g) and g > 0 for g in given):
+        raise DataError(f"action_normalizers must be {dims} positive finite numbers, got {given}")
+    return given
+
+
+def _time_step(env: gym.Env) -> float:
+    """Seconds between frames: the env's dt (or tau, for the classic-control envs), else 1 / render_fps."""
+    base = env.unwrapped
+    for name in ("dt", "tau"):
+        value = getattr(base, name, None)
+        if isinstance(value, (int, float)) and value > 0:
+            return float(value)
+    fps = (env.metadata or {}).get("render_fps")
+    return 1.0 / float(fps) if fps else 0.1
