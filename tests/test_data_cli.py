@@ -255,8 +255,6 @@ def test_gym_any_registered_env(capsys, tmp_path, tiny_env):
     assert frames[:, 0, 0, 0].tolist() == [5 * t for t in range(40)]
 
 
-@pytest.mark.xfail(strict=True, reason="sources._record_gym records whole 500-step episodes: 60 requested "
-                                       "frames of a never-ending env become 500 (reported)")
 def test_gym_records_the_requested_frame_count(capsys, tmp_path):
     class Endless(TinyImageEnv):
         def step(self, action):

@@ -8,8 +8,7 @@ import pytest
 from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
-import acvg_rl.envs  # noqa: F401  (registers acvg_rl/EgoCorridor-v0)
-from acvg_rl.envs import EgoCorridorEnv, FloorPlan, ScriptedController
+from acvg_rl.envs import EgoCorridorEnv, FloorPlan, ScriptedController  # registers acvg_rl/EgoCorridor-v0
 from acvg_rl.envs.floor_plan import FACE_E, FACE_N, FACE_S, FACE_W
 from acvg_rl.envs.renderer import cast_rays
 
@@ -304,3 +303,19 @@ def test_controller_recovers_from_a_dead_end():
     env.reset(options={"pose": (6.3, 1.0, 0.0)})  # nose to the east wall
     _, poses = _drive(env, controller, 200)
     assert poses[-1, 0] < 5.0  # turned around and drove off
+
+
+def test_controller_backs_off_when_stuck():
+    class Glued(EgoCorridorEnv):
+        """Wheels that slip: every move is blocked, though the view ahead is clear."""
+
+        def _blocked(self, x0, y0, x, y):
+            return True
+
+    env = Glued(floor_plan=CORRIDOR, num_pedestrians=0)
+    controller = ScriptedController(env, seed=0)
+    env.reset(options={"pose": (1.0, 1.0, 0.0)})
+    actions, _ = _drive(env, controller, 50)
+    assert actions[:15, 0].min() > 0  # trying to drive on at first
+    assert (actions[20:, 0] < 0).any()  # then reversing and turning to get free
+    assert np.abs(actions[20:, 1]).max() > 0.5

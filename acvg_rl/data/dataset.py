@@ -85,9 +85,23 @@ def build_dataset(
     partial = output.parent / f".{output.name}.partial"
     if partial.exists():
         shutil.rmtree(partial)  # a build that was killed: start it again
+    try:
+        metadata = _write_partial(episodes, partial, output, options, progress, total)
+    except DataError:
+        shutil.rmtree(partial, ignore_errors=True)  # bad input is not an interrupted build: leave nothing
+        raise
+    _fsync_write(partial / METADATA_FILE, json.dumps(metadata, indent=1))
+    if output.exists():
+        shutil.rmtree(output)
+    os.replace(partial, output)
+    return output
+
+
+def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, options: BuildOptions, progress: bool,
+                   total: int | None) -> dict[str, Any]:
+    """Write every split's storage into `partial`; returns the metadata (written last by the caller)."""
     chunks = partial / "chunks"
     chunks.mkdir(parents=True)
-
     counts = {s: {"frames": 0, "clips": 0, "episodes": 0} for s in SPLITS}
     chunk_files: dict[str, list[Path]] = {s: [] for s in SPLITS}
     skipped: list[str] = []
@@ -119,7 +133,6 @@ def build_dataset(
             counts[split]["clips"] += 1
         counts[split]["episodes"] += 1
     if not any(c["clips"] for c in counts.values()):
-        shutil.rmtree(partial)
         raise DataError(f"{output}: no episode is long enough for one window "
                         f"(train {options.train_window}, test {options.test_window} frames); skipped {skipped}")
 
@@ -166,11 +179,7 @@ def build_dataset(
         "splits": counts,
         "skipped_episodes": skipped,
     }
-    _fsync_write(partial / METADATA_FILE, json.dumps(metadata, indent=1))
-    if output.exists():
-        shutil.rmtree(output)
-    os.replace(partial, output)
-    return output
+    return metadata
 
 
 def read_metadata(root: str | Path) -> dict[str, Any]:
@@ -217,7 +226,9 @@ def make_replay_buffer(
     and "t". The sample is flat [batch_size * slice_len], as SliceSampler's are: use
     ``sample_windows(buffer)`` (or ``.reshape(batch_size, slice_len)``) for [B, L]."""
     storage = load_storage(root, split)
-    sampler = SliceSampler(slice_len=slice_len, traj_key="clip", strict_length=True, cache_values=True)
+    # truncated_key=None: clips carry no done flags, and looking for them would read every frame twice.
+    sampler = SliceSampler(slice_len=slice_len, traj_key="clip", strict_length=True, cache_values=True,
+                           truncated_key=None)
     buffer = TensorDictReplayBuffer(storage=storage, sampler=sampler, batch_size=batch_size * slice_len)
     buffer.append_transform(WindowToModelInputs(slice_len))
     if action_noise > 0:

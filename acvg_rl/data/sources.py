@@ -30,12 +30,12 @@ def iter_episodes(
     embedded EgoCorridor world) with the env's scripted controller, or random actions for other envs.
     """
     if fmt == "gym":
-        from acvg_rl.envs.recorder import record_default_dataset, record_episodes
+        from acvg_rl.envs.recorder import record_default_dataset
 
         if path == DEFAULT_GYM_ENV:
             return record_default_dataset(num_train_frames=num_train_frames, num_test_frames=num_test_frames,
                                           image_size=image_size, seed=seed, episode_length=episode_length)
-        return _record_gym(record_episodes, path, num_train_frames, num_test_frames, episode_length, seed)
+        return _record_gym(path, num_train_frames, num_test_frames, episode_length, seed)
     from acvg_rl.data.readers import READERS
 
     if fmt not in READERS:
@@ -46,12 +46,13 @@ def iter_episodes(
     return READERS[fmt](root)
 
 
-def _record_gym(record_episodes, env_id: str, num_train: int, num_test: int, length: int, seed: int) -> Iterator[Episode]:
+def _record_gym(env_id: str, num_train: int, num_test: int, length: int, seed: int) -> Iterator[Episode]:
     import gymnasium as gym
 
+    from acvg_rl.envs.recorder import record_frames
+
     try:
-        for split, frames, offset in (("train", num_train, 0), ("test", num_test, 1_000_000)):
-            n = max(1, -(-frames // length))
-            yield from record_episodes(env_id, None, n, length, split=split, seed=seed + offset)
+        for split, frames in (("train", num_train), ("test", num_test)):  # reset seeds never shared by splits
+            yield from record_frames(env_id, None, frames, length, split=split, seed=seed)
     except gym.error.Error as e:  # unknown id, missing extra (pygame, box2d, ...): bad input, not a crash
         raise DataError(f"gym:{env_id}: {e}") from None

@@ -4,9 +4,9 @@ controller and the episode recorder. Importing this package registers ``acvg_rl/
 import gymnasium as gym
 
 from acvg_rl.envs.controller import ScriptedController
-from acvg_rl.envs.ego_corridor import MAX_ANGULAR_VELOCITY, MAX_LINEAR_VELOCITY, EgoCorridorEnv
+from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID, MAX_ANGULAR_VELOCITY, MAX_LINEAR_VELOCITY, EgoCorridorEnv
 from acvg_rl.envs.floor_plan import FloorPlan
-from acvg_rl.envs.recorder import EGO_CORRIDOR_ID, record_default_dataset, record_episodes
+from acvg_rl.envs.recorder import record_default_dataset, record_episodes
 from acvg_rl.envs.renderer import Renderer, cast_rays
 
 if EGO_CORRIDOR_ID not in gym.registry:

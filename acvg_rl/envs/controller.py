@@ -20,7 +20,8 @@ def _wrap(a: float) -> float:
 
 
 class ScriptedController:
-    """A policy `(obs, info) -> [v, w]` (raw m/s, rad/s) for `EgoCorridorEnv`, seeded by its own RNG.
+    """A policy `(obs, info) -> [v, w]` (raw m/s, rad/s) for `env`, an `EgoCorridorEnv` or a gymnasium
+    wrapper of one, seeded by its own RNG (`reset(seed)` per episode).
 
     It reads the columns of the frame the env just rendered (wall distance and what was hit, see
     `EgoCorridorEnv.view`) and the pedestrians visible in it: it keeps to the corridor's centre from the

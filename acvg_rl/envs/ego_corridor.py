@@ -12,6 +12,8 @@ import numpy as np
 from acvg_rl.envs.floor_plan import FloorPlan
 from acvg_rl.envs.renderer import RayHits, Renderer, Sprite
 
+#: The gymnasium id, registered by importing `acvg_rl.envs`.
+EGO_CORRIDOR_ID = "acvg_rl/EgoCorridor-v0"
 #: Turtlebot3 Burger limits: forward velocity (m/s) and turn rate (rad/s).
 MAX_LINEAR_VELOCITY = 0.22
 MAX_ANGULAR_VELOCITY = 2.84

@@ -24,8 +24,9 @@ class FloorPlan:
     """An axis-aligned grid world: wall cells with materials and decorations, plus a walking graph.
 
     walls: int16 [rows, cols] (row = y, col = x), 0 free, else a material in 1..NUM_MATERIALS.
-    decor: uint8 [rows, cols], per wall cell FACE_* bits (marker doorways) | POSTER. nodes: float32 [N, 2] (x, y) metres of corridor
-    junction centres; edges: index pairs of nodes joined by a straight free corridor (pedestrians walk them).
+    decor: uint8 [rows, cols], per wall cell FACE_* bits (marker doorways) | POSTER.
+    nodes: float32 [N, 2] (x, y) metres of corridor junction centres; edges: index pairs of nodes joined by a
+    straight free corridor (pedestrians walk them).
     """
 
     walls: np.ndarray

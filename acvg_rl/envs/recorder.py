@@ -12,11 +12,9 @@ import numpy as np
 from acvg_rl.data.episode import Episode
 from acvg_rl.data.errors import DataError
 from acvg_rl.envs.controller import ScriptedController
-from acvg_rl.envs.ego_corridor import EgoCorridorEnv
+from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID, EgoCorridorEnv
 
 Policy = Callable[[Any, dict[str, Any]], Any]
-
-EGO_CORRIDOR_ID = "acvg_rl/EgoCorridor-v0"
 
 
 def record_episodes(
@@ -30,7 +28,7 @@ def record_episodes(
 ) -> Iterator[Episode]:
     """Run `policy(obs, info) -> action` in `env` (an id or an instance) and yield one `Episode` per reset.
 
-    Frames are the observation when it is an RGB uint8 image, else `env.render()` (an id is made with
+    Frames are the observation when it is an RGB uint8 image, else `env.render()` (an id is then made with
     render_mode="rgb_array"). Action t is the one applied at frame t; actions are clipped to a Box space
     and divided by `action_normalizers` (default: the Box's largest finite |bound| per dimension, else 1;
     n - 1 for Discrete(n)). The policy defaults to `ScriptedController` for EgoCorridor, else to seeded
@@ -43,9 +41,35 @@ def record_episodes(
         raise DataError(f"need num_episodes >= 0 and steps_per_episode >= 1, got {num_episodes}, {steps_per_episode}")
     owned = isinstance(env, str)
     if owned:
-        env = gym.make(env, render_mode="rgb_array", max_episode_steps=steps_per_episode)
+        env = _make(env, steps_per_episode)
     try:
         yield from _record(env, policy, num_episodes, steps_per_episode, split, seed, action_normalizers)
+    finally:
+        if owned:
+            env.close()
+
+
+def record_frames(
+    env: str | gym.Env,
+    policy: Policy | None,
+    num_frames: int,
+    episode_length: int = 500,
+    split: str = "train",
+    seed: int = 0,
+    action_normalizers: Sequence[float] | None = None,
+) -> Iterator[Episode]:
+    """`record_episodes` until `num_frames` frames: episodes of `episode_length`, the last one shortened
+    (it continues the split's seed sequence), so a split has exactly the requested count (fewer only if
+    the env terminates early)."""
+    full, rest = divmod(int(num_frames), int(episode_length))
+    owned = isinstance(env, str)
+    if owned:
+        env = _make(env, episode_length)
+    try:
+        yield from record_episodes(env, policy, full, episode_length, split=split, seed=seed,
+                                   action_normalizers=action_normalizers)
+        if rest:
+            yield from _record(env, policy, 1, rest, split, seed, action_normalizers, first_index=full)
     finally:
         if owned:
             env.close()
@@ -66,13 +90,18 @@ def record_default_dataset(
     env = EgoCorridorEnv(image_size=image_size)
     try:
         for split, frames in (("train", num_train_frames), ("test", num_test_frames)):
-            full, rest = divmod(int(frames), int(episode_length))
-            yield from record_episodes(env, None, full, episode_length, split=split, seed=seed)
-            if rest:
-                # The shortened last episode continues the split's seed sequence: episode index `full`.
-                yield from _record(env, None, 1, rest, split, seed, None, first_index=full)
+            yield from record_frames(env, None, frames, episode_length, split=split, seed=seed)
     finally:
         env.close()
+
+
+def _make(env_id: str, steps: int) -> gym.Env:
+    """gym.make an id; rendering only where the observations are not already images."""
+    env = gym.make(env_id, max_episode_steps=steps)
+    if _is_image_space(env.observation_space):
+        return env
+    env.close()
+    return gym.make(env_id, render_mode="rgb_array", max_episode_steps=steps)
 
 
 def reset_seed(seed: int, split: str, index: int) -> int:
@@ -84,7 +113,10 @@ def _record(env: gym.Env, policy: Policy | None, num_episodes: int, steps: int, 
             action_normalizers: Sequence[float] | None, first_index: int = 0) -> Iterator[Episode]:
     space = env.action_space
     normalizers = _normalizers(env, space, action_normalizers)
-    env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+    if env.spec is not None:
+        env_id = env.spec.id
+    else:  # an instance made directly: name EgoCorridor by its registered id
+        env_id = EGO_CORRIDOR_ID if isinstance(env.unwrapped, EgoCorridorEnv) else type(env.unwrapped).__name__
     if policy is None and isinstance(env.unwrapped, EgoCorridorEnv):
         policy = ScriptedController(env)
     image_obs = _is_image_space(env.observation_space)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -82,7 +83,10 @@ def cast_rays(plan: FloorPlan, x: float, y: float, dir_x: np.ndarray, dir_y: np.
 
 class _RayGrid:
     """A plan's walls padded with walls wide enough that no crossing cast can leave the array, in both
-    orientations (x-major, then transposed) back to back, so one flat gather serves both halves of a cast."""
+    orientations (x-major, then transposed) back to back, so one flat gather serves both halves of a cast.
+
+    Built once per plan (cached by identity): a plan is treated as immutable once it has been cast into.
+    """
 
     _cache: dict[int, tuple[FloorPlan, _RayGrid]] = {}
 
@@ -185,8 +189,10 @@ def _floor_ceiling_tiles() -> np.ndarray:
     return np.concatenate([floor.reshape(-1, 3), ceiling.reshape(-1, 3)]).astype(np.float32)
 
 
-_SHADES = 32  # distance-shading levels baked into the packed textures
+_SHADES = 24  # distance-shading levels baked into the packed textures
 _SHADE_LEVELS = np.linspace(0.3, 1.0, _SHADES, dtype=np.float32)
+_ATLAS_STRIDE = (NUM_MATERIALS + 1) * _VARIANTS * _TEX_V * _TEX_U
+_TILES_STRIDE = 2 * _TILE * _TILE
 
 
 def _pack(rgb: np.ndarray) -> np.ndarray:
@@ -200,11 +206,15 @@ def _shade_index(factor: np.ndarray) -> np.ndarray:
     return np.rint((np.minimum(np.maximum(factor, 0.3), 1.0) - 0.3) * ((_SHADES - 1) / 0.7)).astype(np.intp)
 
 
-# Textures with every shading level baked in, [shade, texel] flattened: lighting costs no per-pixel maths.
-_ATLAS = _pack(_SHADE_LEVELS[:, None, None] * _wall_atlas()[None]).ravel()
-_ATLAS_STRIDE = (NUM_MATERIALS + 1) * _VARIANTS * _TEX_V * _TEX_U
-_TILES = _pack(_SHADE_LEVELS[:, None, None] * _floor_ceiling_tiles()[None]).ravel()
-_TILES_STRIDE = 2 * _TILE * _TILE
+@functools.cache
+def _textures() -> tuple[np.ndarray, np.ndarray]:
+    """The packed wall atlas and floor/ceiling tiles with every shading level baked in, [shade * texel]
+    flattened, so lighting costs no per-pixel maths (about 20 MB, built once on first use)."""
+    walls, tiles = _wall_atlas(), _floor_ceiling_tiles()
+    atlas = np.empty((_SHADES, len(walls)), dtype="<u4")
+    for i, level in enumerate(_SHADE_LEVELS):
+        atlas[i] = _pack(walls * level)
+    return atlas.ravel(), _pack(_SHADE_LEVELS[:, None, None] * tiles[None]).ravel()
 
 
 class Renderer:
@@ -235,7 +245,8 @@ class Renderer:
         # depths, their fog and the lateral offsets are constants; a pose only shifts and rotates them.
         is_floor = self.rows > 0
         plane = np.where(is_floor, self.camera_height, self.wall_height - self.camera_height)
-        self._row_depth = (plane * self.focal / np.abs(self.rows)).astype(np.float32)[:, None]
+        # (An odd height has a row on the horizon: infinitely far, and always wall, so any finite depth do.)
+        self._row_depth = (plane * self.focal / np.maximum(np.abs(self.rows), 0.5)).astype(np.float32)[:, None]
         self._row_lateral = self._row_depth * self.col_tan[None, :]
         fog = _shade_index(1.05 - 0.08 * self._row_depth * self.col_norm[None, :])
         self._plane_base = (fog * _TILES_STRIDE + np.where(is_floor, 0, _TILE * _TILE)[:, None]).astype(np.int32)
@@ -260,11 +271,12 @@ class Renderer:
                            np.where(hits.decor == DECOR_MARKER, _VARIANTS - 1, 0))
         column = (hits.material * _VARIANTS + variant) * (_TEX_V * _TEX_U) + u
         shade = _shade_index((1.1 - 0.09 * hits.dist) * np.where(hits.x_face, 1.0, 0.78))
-        wall = _ATLAS[(shade * _ATLAS_STRIDE + column)[None, :] + v * _TEX_U]
+        atlas, tiles = _textures()
+        wall = atlas[(shade * _ATLAS_STRIDE + column)[None, :] + v * _TEX_U]
 
         wx = ((x + c * self._row_depth - s * self._row_lateral) * _TILE).astype(np.int32) & (_TILE - 1)
         wy = ((y + s * self._row_depth + c * self._row_lateral) * _TILE).astype(np.int32) & (_TILE - 1)
-        image = np.where(is_wall, wall, _TILES[self._plane_base + wy * _TILE + wx])
+        image = np.where(is_wall, wall, tiles[self._plane_base + wy * _TILE + wx])
         for sprite in sorted(sprites, key=lambda p: -((p.x - x) * c + (p.y - y) * s)):
             self._draw_sprite(image, sprite, x, y, c, s, depth)
         rgb = np.ascontiguousarray(image.view(np.uint8).reshape(self.height, self.width, 4)[..., :3])

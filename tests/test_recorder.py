@@ -1,0 +1,160 @@
+"""The episode recorder: EgoCorridor with its controller, and any other gymnasium env."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from acvg_rl.data.episode import Episode
+from acvg_rl.data.errors import DataError
+from acvg_rl.envs import EgoCorridorEnv, record_default_dataset, record_episodes  # registers the env
+from acvg_rl.envs.recorder import reset_seed
+
+
+class _TinyImageEnv(gym.Env):
+    """A 12x16 RGB image whose brightness follows a 1-D position moved by an asymmetric Box action."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, render_mode=None):
+        self.observation_space = gym.spaces.Box(0, 255, (12, 16, 3), np.uint8)
+        self.action_space = gym.spaces.Box(np.array([-2.0], np.float32), np.array([1.0], np.float32), dtype=np.float32)
+        self.render_mode = render_mode
+
+    def _obs(self):
+        return np.full((12, 16, 3), int(self.pos) % 256, dtype=np.uint8)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos, self.t = float(self.np_random.integers(0, 100)), 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos += 10 * float(np.asarray(action).reshape(-1)[0])
+        self.t += 1
+        return self._obs(), 0.0, self.t >= 7, False, {}
+
+
+class _VectorEnv(gym.Env):
+    """A state-vector env with a Discrete action that draws itself with render()."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, render_mode=None):
+        self.observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.action_space = gym.spaces.Discrete(3)
+        self.render_mode = render_mode
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.x += int(action) - 1
+        return np.zeros(2, np.float32), 0.0, False, False, {}
+
+    def render(self):
+        img = np.zeros((8, 8, 3), np.uint8)
+        img[:, self.x % 8] = 255
+        return img
+
+
+def test_records_ego_corridor_episodes_with_the_controller():
+    episodes = list(record_episodes("acvg_rl/EgoCorridor-v0", None, 2, 30, split="train", seed=3))
+    assert len(episodes) == 2
+    for ep in episodes:
+        assert isinstance(ep, Episode)
+        assert ep.frames.shape == (30, 64, 64, 3) and ep.frames.dtype == np.uint8
+        assert ep.actions.shape == (30, 2) and ep.actions.dtype == np.float32
+        assert np.abs(ep.actions).max() <= 1.0
+        assert ep.action_normalizers == pytest.approx((0.22, 2.84))
+        assert ep.source == "gym:acvg_rl/EgoCorridor-v0" and ep.time_step == pytest.approx(0.1)
+        assert ep.split == "train"
+        # The scripted controller drives (smoothly), not random actions.
+        assert ep.actions[:, 0].mean() > 0.2 and np.abs(np.diff(ep.actions[:, 0])).max() < 0.3
+    assert episodes[0].episode_id != episodes[1].episode_id
+    assert not np.array_equal(episodes[0].frames[0], episodes[1].frames[0])  # a new plan per episode
+
+
+def test_action_t_is_applied_at_frame_t():
+    env = EgoCorridorEnv(image_size=32)
+    (ep,) = record_episodes(env, None, 1, 12, seed=1)
+    replay = EgoCorridorEnv(image_size=32)
+    obs, _ = replay.reset(seed=ep.extra["reset_seed"])
+    for t in range(len(ep) - 1):
+        np.testing.assert_array_equal(obs, ep.frames[t])
+        obs = replay.step(ep.actions[t] * np.array(ep.action_normalizers))[0]
+    np.testing.assert_array_equal(obs, ep.frames[-1])
+
+
+def test_recording_is_deterministic_and_custom_normalizers_apply():
+    env = EgoCorridorEnv(image_size=32)
+    a = next(record_episodes(env, None, 1, 15, seed=5))
+    b = next(record_episodes(env, None, 1, 15, seed=5, action_normalizers=(0.1, 1.8)))
+    np.testing.assert_array_equal(a.frames, b.frames)
+    np.testing.assert_allclose(b.actions * np.array([0.1, 1.8]), a.actions * np.array([0.22, 2.84]), rtol=1e-5)
+    assert b.action_normalizers == (0.1, 1.8)
+    with pytest.raises(DataError, match="normalizers"):
+        next(record_episodes(env, None, 1, 5, action_normalizers=(1.0,)))
+
+
+def test_user_policy_and_random_actions_are_recorded_as_applied():
+    env = EgoCorridorEnv(image_size=32)
+    (ep,) = record_episodes(env, lambda obs, info: np.array([1.0, -5.0]), 1, 5, seed=0)
+    np.testing.assert_allclose(ep.actions, np.tile([1.0, -1.0], (5, 1)))  # clipped to the limits, then normalized
+    env = gym.make("acvg_rl/EgoCorridor-v0", image_size=32)
+    (rand,) = record_episodes(env, None, 1, 20, seed=0)  # a wrapped EgoCorridor still gets the controller
+    assert rand.actions[:, 0].mean() > 0.1
+
+
+def test_records_a_custom_image_env_with_random_actions():
+    env = _TinyImageEnv()
+    episodes = list(record_episodes(env, None, 3, 10, split="test", seed=0))
+    assert [len(e) for e in episodes] == [7, 7, 7]  # ends when the env terminates
+    for ep in episodes:
+        assert ep.frames.shape == (7, 12, 16, 3) and ep.split == "test"
+        assert ep.action_normalizers == (2.0,)  # the largest |bound| keeps [-2, 1] within [-1, 1]
+        assert ep.actions.min() >= -1.0 and ep.actions.max() <= 0.5
+        assert ep.time_step == pytest.approx(1 / 20)
+        assert ep.source == "gym:_TinyImageEnv"
+        # Frame t+1 is the result of action t: brightness moves by 10 * raw action.
+        raw = ep.actions[:, 0] * 2.0
+        expected = (ep.frames[:-1, 0, 0, 0].astype(float) + 10 * raw[:-1])
+        np.testing.assert_allclose(ep.frames[1:, 0, 0, 0], np.floor(expected) % 256, atol=1)
+
+
+def test_records_a_state_env_through_render_with_a_discrete_action():
+    env = _VectorEnv(render_mode="rgb_array")
+    (ep,) = record_episodes(env, lambda obs, info: 2, 1, 6, seed=0)
+    assert ep.frames.shape == (6, 8, 8, 3)
+    assert [int(np.argmax(f[0, :, 0])) for f in ep.frames] == [0, 1, 2, 3, 4, 5]
+    assert ep.action_normalizers == (2.0,) and np.all(ep.actions == 1.0)
+    with pytest.raises(DataError, match="render_mode"):
+        next(record_episodes(_VectorEnv(), None, 1, 3))
+    # By id, the recorder makes it with render_mode="rgb_array" itself.
+    if "acvg_rl_test/Vector-v0" not in gym.registry:
+        gym.register("acvg_rl_test/Vector-v0", entry_point=_VectorEnv)
+    (by_id,) = record_episodes("acvg_rl_test/Vector-v0", None, 1, 4, seed=0)
+    assert by_id.frames.shape == (4, 8, 8, 3) and by_id.source == "gym:acvg_rl_test/Vector-v0"
+    assert by_id.time_step == pytest.approx(1 / 25)
+
+
+def test_records_cartpole_by_id():
+    pytest.importorskip("pygame")
+    (ep,) = record_episodes("CartPole-v1", None, 1, 10, seed=0)
+    assert ep.frames.ndim == 4 and ep.actions.shape[1] == 1
+    assert ep.time_step == pytest.approx(0.02)
+
+
+def test_default_dataset_sizes_and_unseen_test_plans():
+    episodes = list(record_default_dataset(num_train_frames=70, num_test_frames=30, image_size=32, seed=0,
+                                           episode_length=30))
+    train = [e for e in episodes if e.split == "train"]
+    test = [e for e in episodes if e.split == "test"]
+    assert [len(e) for e in train] == [30, 30, 10] and [len(e) for e in test] == [30]
+    assert all(e.frames.shape[1:] == (32, 32, 3) and e.source == "gym:acvg_rl/EgoCorridor-v0" for e in episodes)
+    train_seeds = {e.extra["reset_seed"] for e in train}
+    assert not train_seeds & {e.extra["reset_seed"] for e in test}
+    assert len({e.episode_id for e in episodes}) == len(episodes)
+    # Train and test seeds never collide, whatever the seeds and indices.
+    assert reset_seed(0, "train", 1) % 2 == 0 and reset_seed(0, "test", 1) % 2 == 1
