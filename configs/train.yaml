@@ -32,6 +32,7 @@ loss:
   adversarial_weight: 1.0e-4
   margin: 0.3         # MCNet's rule for skipping discriminator / generator updates
   discriminator_lr: null   # null: optim.lr
+  discriminator: {}   # build_discriminator kwargs: widths, kernel_sizes, negative_slope
 
 # Phase lengths: iterations, or epochs (passes over the training frames) when iterations is null.
 phases:

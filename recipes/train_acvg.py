@@ -71,7 +71,10 @@ def train(cfg: DictConfig) -> None:
     image_size, action_dim = metadata["image_size"][0], metadata["action_dim"]
     model_kwargs = OmegaConf.to_container(cfg.model.kwargs, resolve=True)
     world_model = build_world_model(cfg.model.name, image_size, action_dim, **model_kwargs).to(device)
-    discriminator = build_discriminator(image_size, num_frames=window).to(device) if cfg.loss.adversarial else None
+    discriminator = None
+    if cfg.loss.adversarial:
+        disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator, resolve=True)
+        discriminator = build_discriminator(image_size, num_frames=window, **disc_kwargs).to(device)
     if cfg.init_checkpoint:
         world_model.load_state_dict(load_checkpoint_file(cfg.init_checkpoint)["model"])
     D.broadcast_parameters(world_model, dist)

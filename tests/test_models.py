@@ -163,3 +163,19 @@ def test_registry_errors_and_kwargs():
     vanet = build_world_model("vanet", image_size=32, **TINY)
     assert set(vanet.generator.motion) == {"velocity", "acceleration"}
     assert vanet.generator.state_names[-1] == "prev_flow"
+
+
+@pytest.mark.parametrize("name", ["acvg", "mcnet"])
+def test_residual_output_starts_as_copy_last_and_learns_the_change(name):
+    """output_mode="residual" (x_t + F, the paper's eq. 3): untrained, it predicts the last frame; its
+    gradient reaches the last layer so training moves it off copy-last."""
+    ctx = make_context(2, 3, 32)
+    wm = build_world_model(name, image_size=32, output_mode="residual", **TINY)
+    pred = wm.rollout(ctx, horizon=3, action_mode="fixed")
+    copy = build_world_model("copy_last", image_size=32).rollout(ctx, horizon=3)
+    torch.testing.assert_close(pred["frame"], copy["frame"])
+    target = torch.rand_like(pred["frame"]) * 2 - 1
+    (pred["frame"] - target).abs().mean().backward()
+    assert wm.generator.decoder.head.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="output_mode"):
+        build_world_model(name, image_size=32, output_mode="sigmoid", **TINY)

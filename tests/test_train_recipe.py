@@ -118,3 +118,20 @@ def test_bad_data_path_is_one_line_error(tmp_path):
                           timeout=300)
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr and "not a built dataset" in proc.stderr
+
+
+def test_one_phase_alone_from_the_previous_phase_checkpoint(dataset, tmp_path):
+    first = tmp_path / "gen"
+    _train(dataset, first, "phases.only=generator", "eval.enabled=false", "record.enabled=false", tmp_path=tmp_path)
+    init = sorted((first / "checkpoints").glob("ckpt_*.pt"))[-1]
+    start = torch.load(init, weights_only=True)["model"]
+    second = tmp_path / "actor"
+    _train(dataset, second, "phases.only=actor", f"init_checkpoint={init}", "eval.enabled=false",
+           "record.enabled=false", tmp_path=tmp_path)
+    assert _scalars(second, "actor/loss_action") and not (second / "logs" / "scalars" / "generator").exists()
+    end = torch.load(second / "model.pt", weights_only=True)["model"]
+    generator = [k for k in start if k.startswith("generator.")]
+    actor = [k for k in start if k.startswith("actor.")]
+    assert generator and actor
+    assert all(torch.equal(start[k], end[k]) for k in generator)  # frozen in the actor phase
+    assert any(not torch.equal(start[k], end[k]) for k in actor)

@@ -102,14 +102,24 @@ class SkipFusion(nn.Module):
         return [fuse(torch.cat([path[i] for path in skips], dim=1)) for i, fuse in enumerate(self.fusers)]
 
 
+OUTPUT_MODES = ("tanh", "residual")
+
+
 class Decoder(nn.Module):
-    """Upsample-conv decoder with additive skips, then conv + [., x_t] + 1x1 conv + tanh.
+    """Upsample-conv decoder with additive skips, then conv + [., x_t] + 1x1 conv, then the output:
+    "tanh" (the official code) or "residual", x_t + F(...) clipped to [-1, 1] (the paper's
+    x_{t+1} = x_t + F(x_t, o_t, a_t); its last layer starts at zero, so an untrained model copies the
+    last frame and training only has to learn the change).
 
     forward(bottleneck [B, C, H/2^n, W/2^n], skips (fine to coarse), x_t [B, 3, H, W]) -> [B, 3, H, W] in [-1, 1].
     """
 
-    def __init__(self, in_channels: int, widths: Sequence[int], out_channels: int = 3, kernel_size: int = 3) -> None:
+    def __init__(self, in_channels: int, widths: Sequence[int], out_channels: int = 3, kernel_size: int = 3,
+                 output_mode: str = "tanh") -> None:
         super().__init__()
+        if output_mode not in OUTPUT_MODES:
+            raise ValueError(f"output_mode must be one of {OUTPUT_MODES}, got {output_mode!r}")
+        self.output_mode = output_mode
         ups, c = [], in_channels
         for w in reversed(widths):  # coarse to fine: each conv matches the skip it is added to
             ups.append(conv_relu(c, w, kernel_size))
@@ -119,10 +129,15 @@ class Decoder(nn.Module):
         # The last layer sees the current frame: the official decoder concatenates x_t before the 1x1 conv.
         self.head = nn.Conv2d(widths[0] + out_channels, out_channels, 1)
         init_conv_(self)
+        if output_mode == "residual":
+            nn.init.zeros_(self.head.weight)
 
     def forward(self, x: torch.Tensor, skips: Sequence[torch.Tensor], frame: torch.Tensor) -> torch.Tensor:
         for up, skip in zip(self.ups, reversed(skips)):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = up(x) + skip
         x = self.refine(x)
-        return torch.tanh(self.head(torch.cat([x, frame], dim=1)))
+        out = self.head(torch.cat([x, frame], dim=1))
+        if self.output_mode == "residual":
+            return (frame + out).clamp(-1.0, 1.0)
+        return torch.tanh(out)

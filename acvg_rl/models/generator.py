@@ -115,6 +115,8 @@ class Generator(FramePredictor):
         motion_inputs: ("velocity",) = o_t; ("velocity", "acceleration") adds a second motion path over
             o_t - o_{t-1} (VANet).
         image_channels: 3 for RGB.
+        output_mode: "tanh" (official: tanh of the last conv) or "residual" (x_t + F, clipped to [-1, 1],
+            the paper's eq. x_{t+1} = x_t + F(x_t, o_t, a_t); starts as copy-last, learns faster).
     """
 
     def __init__(
@@ -131,6 +133,7 @@ class Generator(FramePredictor):
         action_path: str = "motion",
         motion_inputs: Sequence[str] = ("velocity",),
         image_channels: int = 3,
+        output_mode: str = "tanh",
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -167,7 +170,7 @@ class Generator(FramePredictor):
         self.combination = Combination(
             widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size)
         self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size)
-        self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size)
+        self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode)
 
     @property
     def state_names(self) -> tuple[str, ...]:

@@ -63,14 +63,16 @@ def prepare_dataset(data_cfg: Any, options: BuildOptions, seed: int = 0, progres
     runs load it in seconds)."""
     root = Path(data_cfg.dataset_dir)
     if data_cfg.format != "built" and not (root / "metadata.json").exists():
-        kwargs = {}
+        kwargs, total = {}, None
         if data_cfg.format == "gym":
-            kwargs = dict(num_train_frames=int(data_cfg.num_train_frames), num_test_frames=int(data_cfg.num_test_frames),
-                          image_size=options.image_size, seed=seed)
+            n_train, n_test, length = int(data_cfg.num_train_frames), int(data_cfg.num_test_frames), 500
+            kwargs = dict(num_train_frames=n_train, num_test_frames=n_test, image_size=options.image_size,
+                          seed=seed, episode_length=length)
+            total = math.ceil(n_train / length) + math.ceil(n_test / length)
         episodes = iter_episodes(data_cfg.format, str(data_cfg.path), **kwargs)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore" if not progress else "default")
-            build_dataset(episodes, root, options, progress=progress)
+            build_dataset(episodes, root, options, progress=progress, total=total)
     metadata = read_metadata(root)
     if metadata["image_size"] != [options.image_size, options.image_size]:
         raise DataError(f"{root}: built at {metadata['image_size']}, but data.image_size is {options.image_size}")

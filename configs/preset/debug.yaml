@@ -8,6 +8,10 @@ model:
   kwargs:
     widths: [8, 8, 16]
     convlstm_channels: 16
+    output_mode: residual
+loss:
+  discriminator:
+    widths: [4, 4, 4, 4]
 context: 3
 horizon: 4
 test_horizon: 6
