@@ -179,3 +179,12 @@ def test_residual_output_starts_as_copy_last_and_learns_the_change(name):
     assert wm.generator.decoder.head.weight.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="output_mode"):
         build_world_model(name, image_size=32, output_mode="sigmoid", **TINY)
+
+
+def test_residual_actor_starts_by_holding_the_last_action():
+    ctx = make_context(2, 3, 32)
+    wm = build_world_model("acvg", image_size=32, actor_residual=True, **TINY).eval()
+    pred = wm.rollout(ctx, horizon=4, action_mode="closed_loop")
+    torch.testing.assert_close(pred["action"], ctx["action"][:, -1:].expand(-1, 4, -1))
+    (pred["action"] - 1).pow(2).mean().backward()
+    assert wm.actor.mlp[-1].weight.grad.abs().sum() > 0

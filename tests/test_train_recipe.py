@@ -135,3 +135,20 @@ def test_one_phase_alone_from_the_previous_phase_checkpoint(dataset, tmp_path):
     assert generator and actor
     assert all(torch.equal(start[k], end[k]) for k in generator)  # frozen in the actor phase
     assert any(not torch.equal(start[k], end[k]) for k in actor)
+
+
+def test_embedded_default_data_builds_and_trains(tmp_path):
+    """The default data path: EgoCorridor recorded with its controller, built once, then trained on."""
+    run = tmp_path / "embedded"
+    proc = subprocess.run([sys.executable, str(RECIPE), "preset=debug", f"run_dir={run}", "num_threads=1",
+                           "record.enabled=false"], cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    built = list((tmp_path / "datasets").iterdir())
+    assert len(built) == 1 and (built[0] / "metadata.json").exists()
+    import json
+
+    metadata = json.loads((built[0] / "metadata.json").read_text())
+    assert metadata["source"] == "gym:acvg_rl/EgoCorridor-v0" and metadata["image_size"] == [32, 32]
+    report = json.loads((run / "eval.json").read_text())
+    assert set(report["results"]) == {"acvg", "copy_last", "linear"}

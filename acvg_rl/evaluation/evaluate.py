@@ -24,10 +24,11 @@ def evaluate(
 
     Returns per model: psnr/ssim per predicted step (lists of T floats), their means over the horizon,
     the number of windows, and, where the model predicts actions, the squared action error per step and
-    per action dimension. Also returns up to `keep_examples` windows with every model's prediction, for
+    per action dimension, beside that of holding the last observed action (held_action_mse*). Also returns up to `keep_examples` windows with every model's prediction, for
     recordings and figures.
     """
     sums: dict[str, dict[str, torch.Tensor]] = {name: {} for name in models}
+    held_se = 0  # the reference an actor must beat: holding the last observed action a_{K-1}
     count = 0
     examples: list[dict[str, torch.Tensor]] = []
     for window in windows:
@@ -36,6 +37,8 @@ def evaluate(
         future = window[:, context:]
         horizon = future.shape[1]
         count += window.shape[0]
+        held = ctx["action"][:, -1:].expand_as(future["action"])
+        held_se = held_se + (held - future["action"]).double().pow(2).sum(0)
         kept = len(examples) < keep_examples
         if kept:
             n = min(keep_examples - len(examples), window.shape[0])
@@ -72,5 +75,8 @@ def evaluate(
             r["action_mse_per_step"] = se.mean(-1).tolist()
             r["action_mse_per_dim"] = se.mean(0).tolist()
             r["action_mse"] = float(se.mean())
+            held = held_se / count
+            r["held_action_mse_per_step"] = held.mean(-1).tolist()
+            r["held_action_mse"] = float(held.mean())
         results[name] = r
     return results, examples

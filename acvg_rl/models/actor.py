@@ -41,6 +41,8 @@ class Actor(nn.Module):
         dropout: dropout after the 3rd and 4th hidden layers (official: 0.2).
         norm: "layer" (default), "batch" (official) or "none".
         action_bound: None (linear output, official) or b > 0 for b * tanh.
+        residual: predict the change, a~_{t+1} = a_t + head(...), its last layer zero at the start (so an
+            untrained actor holds the last action: the reference a smooth controller makes hard to beat).
     """
 
     def __init__(
@@ -53,6 +55,7 @@ class Actor(nn.Module):
         dropout: float = 0.2,
         norm: str = "layer",
         action_bound: float | None = None,
+        residual: bool = False,
     ) -> None:
         super().__init__()
         if norm not in _NORMS:
@@ -74,7 +77,10 @@ class Actor(nn.Module):
             width = out
         layers += [nn.Linear(width, self.action_dim)]
         self.mlp = nn.Sequential(*layers)
+        self.residual = bool(residual)
         self._init()
+        if self.residual:
+            nn.init.zeros_(self.mlp[-1].weight)
 
     def _init(self) -> None:
         # Official: Glorot-uniform convs / LSTM inputs, N(0, 0.02) dense layers, zero biases, forget bias 1.
@@ -106,7 +112,11 @@ class Actor(nn.Module):
         """a_t [B, m], chi~_{t+1} [B, C, h, w], (h, c) -> (a~_{t+1} [B, m], (h, c))."""
         h, c = self.lstm(action, state)
         out = self.mlp(torch.cat([h, self.conv(latent)], dim=-1))
-        if self.action_bound is not None:
+        if self.residual:
+            out = action + out
+            if self.action_bound is not None:
+                out = out.clamp(-self.action_bound, self.action_bound)
+        elif self.action_bound is not None:
             out = self.action_bound * torch.tanh(out)
         return out, (h, c)
 

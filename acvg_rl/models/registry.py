@@ -21,7 +21,8 @@ PARAMETER_FREE: tuple[str, ...] = ("copy_last", "linear")
 GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channels", "convlstm_layers",
                     "convlstm_activation", "action_join", "output_mode")
 ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
-                "actor_dropout": "dropout", "actor_norm": "norm", "actor_action_bound": "action_bound"}
+                "actor_dropout": "dropout", "actor_norm": "norm", "actor_action_bound": "action_bound",
+                "actor_residual": "residual"}
 
 
 def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kwargs: Any) -> WorldModel:
@@ -34,7 +35,7 @@ def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kw
       output_mode="tanh" (official) | "residual" (x_t + F, the paper's eq. 3).
     Actor kwargs (acvg only): actor_hidden=None (= action_dim, official), actor_conv_channels=32,
       actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
-      actor_action_bound=None (linear output) or b (b * tanh).
+      actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change).
     Other: image_channels=3.
     """
     from acvg_rl.world_model.rollout import WorldModel  # here: world_model imports models

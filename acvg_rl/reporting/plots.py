@@ -30,7 +30,10 @@ def plot_metrics_per_frame(results: dict[str, dict[str, Any]], path: str | Path)
         ax = axes[-1]
         for name, r in results.items():
             if "action_mse_per_step" in r:
-                ax.plot(range(1, len(r["action_mse_per_step"]) + 1), r["action_mse_per_step"], marker=".", label=name)
+                steps = range(1, len(r["action_mse_per_step"]) + 1)
+                ax.plot(steps, r["action_mse_per_step"], marker=".", label=f"{name} actor")
+                ax.plot(steps, r["held_action_mse_per_step"], ls="--", color="gray", label="held a_(K-1)")
+                ax.legend(fontsize=8)
         ax.set_xlabel("predicted frame")
         ax.set_ylabel("action squared error (normalized)")
         ax.grid(alpha=0.3)

@@ -29,6 +29,9 @@ def format_summary(report: dict[str, Any], run_dir: Path, history: list[dict[str
         better = model["psnr"] > ref["psnr"] and model["ssim"] > ref["ssim"]
         lines.append(f"  vs copy_last: PSNR {model['psnr'] - ref['psnr']:+.2f} dB, SSIM {model['ssim'] - ref['ssim']:+.3f}"
                      f"  -> {'beats' if better else 'does NOT beat'} the copy-last-frame reference")
+    for name, r in results.items():
+        if "held_action_mse" in r:
+            lines.append(f"  {name} actions: MSE {r['action_mse']:.4f} vs {r['held_action_mse']:.4f} holding a_(K-1)")
     lines.append("-" * 72)
     lines.append(f"config {run_dir / 'config.yaml'} | checkpoints {run_dir / 'checkpoints'} | model {run_dir / 'model.pt'}")
     lines.append(f"metrics {run_dir / 'eval.json'} | logs {run_dir / 'logs'} | figures {run_dir / 'metrics_per_frame.png'}, "
