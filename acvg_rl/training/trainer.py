@@ -6,6 +6,7 @@ import contextlib
 import hashlib
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,6 +74,7 @@ class Trainer:
         self.config, self.checkpoint_dir, self.logger, self.dist, self.device = config, Path(checkpoint_dir), logger, dist, device
         self.phase_index, self.step, self.global_step = 0, 0, 0
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
+        self._pending_optimizers: dict[str, Any] | None = None  # optimizer states of a resumed phase
         self.last_checkpoint: Path | None = None
         self.history: list[dict[str, float]] = []  # logged rows, for the summary
 
@@ -103,7 +105,6 @@ class Trainer:
             "discriminator": self.discriminator.state_dict() if self.discriminator is not None else {},
             "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
             "phase": self.phase if not self.finished else "done",
-            "phase_index": self.phase_index,
             "step": self.step,
             "global_step": self.global_step,
             "rng": rng,
@@ -121,10 +122,17 @@ class Trainer:
         self.world_model.load_state_dict(state["model"])
         if self.discriminator is not None and state["discriminator"]:
             self.discriminator.load_state_dict(state["discriminator"])
-        self.phase_index, self.step, self.global_step = state["phase_index"], state["step"], state["global_step"]
+        phases = self.config.phases
+        if state["phase"] != "done" and state["phase"] not in phases:
+            raise ValueError(f"{path}: saved in phase {state['phase']!r}, which this run ({phases}) does not have")
+        self.phase_index = phases.index(state["phase"]) if state["phase"] != "done" else len(phases)
+        self.step, self.global_step = state["step"], state["global_step"]
         rng = state["rng"]
         if len(rng) == self.dist.world_size:
             torch.set_rng_state(rng[self.dist.rank])
+        else:
+            warnings.warn(f"{path} was written by {len(rng)} processes, this run has {self.dist.world_size}: "
+                          f"the sampled windows will differ from an uninterrupted run", stacklevel=2)
         self._pending_optimizers = state["optimizers"]
         self.last_checkpoint = path
         return True
@@ -146,7 +154,7 @@ class Trainer:
             params["discriminator"] = list(self.discriminator.parameters())
             self.optimizers["discriminator"] = torch.optim.Adam(
                 params["discriminator"], lr=c.discriminator_lr or c.lr, betas=c.betas)
-        pending = getattr(self, "_pending_optimizers", None)
+        pending = self._pending_optimizers
         if pending:
             for name, opt in self.optimizers.items():
                 if name in pending:
