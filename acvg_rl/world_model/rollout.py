@@ -1,6 +1,6 @@
 """The world model: a frame generator and an optional actor, rolled out over a context window.
 
-Time indexing (CONTRACT.md): the context holds x_0..x_{K-1}, o_0..o_{K-1} (o_0 = 0) and a_0..a_{K-1}.
+Time indexing: the context holds x_0..x_{K-1}, o_0..o_{K-1} (o_0 = 0) and a_0..a_{K-1}.
 The generator steps t = 0..K-1 over the real (x_t, o_t, a_t) to warm up its ConvLSTM; its prediction at
 t = K-1 is x~_K. After the context it consumes its own x~_t and o~_t = x~_t - x~_{t-1} (o~_K = x~_K - x_{K-1}).
 The actor's LSTMCell reads a_0..a_{K-1}; at step t it reads chi~_{t+1} and predicts a~_{t+1}, so a~_K
