@@ -58,7 +58,7 @@ def train(cfg: DictConfig) -> None:
     # 1. Data: build once (rank 0), then every rank memory-maps it.
     options = build_options(cfg.data, cfg.context, cfg.horizon, cfg.test_horizon)
     if dist.is_main:
-        dataset_dir = prepare_dataset(cfg.data, options, seed=cfg.seed)
+        prepare_dataset(cfg.data, options, seed=cfg.seed)
     D.barrier(dist)
     dataset_dir = Path(cfg.data.dataset_dir)
     metadata = read_metadata(dataset_dir)
