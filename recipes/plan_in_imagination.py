@@ -22,7 +22,7 @@ from torchrl.modules.planners import CEMPlanner
 
 from acvg_rl.data.episode import ROAM_ACTION_NORMALIZERS
 from acvg_rl.data.transforms import flow_maps, frames_to_float
-from acvg_rl.evaluation.loading import load_run_model
+from acvg_rl.evaluation.loading import model_from_record
 from acvg_rl.models import MODEL_NAMES, build_world_model
 from acvg_rl.world_model import ImaginationEnv
 
@@ -89,8 +89,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     checkpoint = torch.load(args.checkpoint, map_location=device, weights_only=True) if args.checkpoint else {}
     if "model_name" in checkpoint:  # a run's model.pt (recipes/train_acvg.py) says how it was built
-        model, record = load_run_model(args.checkpoint, device)
-        args.model, args.image_size = record["model_name"], record["image_size"]
+        model = model_from_record(checkpoint, device)
+        args.model, args.image_size = checkpoint["model_name"], checkpoint["image_size"]
     else:
         widths = tuple(int(w) for w in args.widths.split(","))
         model = build_world_model(args.model, image_size=args.image_size, action_dim=2, widths=widths).to(device)

@@ -23,6 +23,7 @@ from torchrl.record.loggers import get_logger
 from acvg_rl.data.dataset import iter_windows, make_replay_buffer, read_metadata, sample_windows
 from acvg_rl.data.errors import DataError
 from acvg_rl.evaluation.evaluate import evaluate
+from acvg_rl.evaluation.loading import save_run_model
 from acvg_rl.method.phases import phases_for
 from acvg_rl.models.registry import build_discriminator, build_world_model
 from acvg_rl.reporting.plots import plot_example, plot_metrics_per_frame
@@ -112,8 +113,7 @@ def train(cfg: DictConfig) -> None:
         raise SystemExit(f"error: {e}") from None
     train_seconds = time.perf_counter() - tic
     if dist.is_main:
-        torch.save({"model": world_model.state_dict(), "model_name": cfg.model.name, "image_size": image_size,
-                    "action_dim": action_dim, "model_kwargs": model_kwargs}, run_dir / "model.pt")
+        save_run_model(run_dir / "model.pt", world_model, cfg.model.name, image_size, action_dim, model_kwargs)
 
     # 4. Held-out evaluation against the copy-last-frame and linear references; figures and a recording.
     if dist.is_main and cfg.eval.enabled:

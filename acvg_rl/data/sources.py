@@ -10,9 +10,6 @@ from acvg_rl.data.errors import DataError
 
 FORMATS = ("roam-tfrecord", "roam-raw", "npz", "png-csv", "gym")
 
-#: The embedded world, the default data source (no download).
-DEFAULT_GYM_ENV = "acvg_rl/EgoCorridor-v0"
-
 
 def iter_episodes(
     fmt: str,
@@ -30,9 +27,10 @@ def iter_episodes(
     embedded EgoCorridor world) with the env's scripted controller, or random actions for other envs.
     """
     if fmt == "gym":
+        from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID
         from acvg_rl.envs.recorder import record_default_dataset
 
-        if path == DEFAULT_GYM_ENV:
+        if path == EGO_CORRIDOR_ID:  # the embedded world, the default data source
             return record_default_dataset(num_train_frames=num_train_frames, num_test_frames=num_test_frames,
                                           image_size=image_size, seed=seed, episode_length=episode_length)
         return _record_gym(path, num_train_frames, num_test_frames, episode_length, seed)

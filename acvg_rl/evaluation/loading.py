@@ -1,4 +1,4 @@
-"""Rebuild a trained world model from a run's model.pt (written by recipes/train_acvg.py)."""
+"""A run's model.pt: the trained weights and how to rebuild the model (written by recipes/train_acvg.py)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,22 @@ from acvg_rl.models.registry import build_world_model
 from acvg_rl.world_model.rollout import WorldModel
 
 
+def save_run_model(path: str | Path, model: WorldModel, name: str, image_size: int, action_dim: int,
+                   model_kwargs: dict) -> Path:
+    """Write model.pt: everything `load_run_model` needs, tensors and plain values only."""
+    record = {"model": model.state_dict(), "model_name": name, "image_size": image_size, "action_dim": action_dim,
+              "model_kwargs": model_kwargs}
+    torch.save(record, path)
+    return Path(path)
+
+
+def model_from_record(record: dict, device: torch.device = torch.device("cpu")) -> WorldModel:
+    """The world model a loaded model.pt record describes, with its weights, in eval mode."""
+    model = build_world_model(record["model_name"], record["image_size"], record["action_dim"], **record["model_kwargs"])
+    model.load_state_dict(record["model"])
+    return model.to(device).eval()
+
+
 def load_run_model(path: str | Path, device: torch.device = torch.device("cpu")) -> tuple[WorldModel, dict]:
     """(world model with its trained weights, the saved record). `path` is a run folder or its model.pt;
     loaded with weights_only=True."""
@@ -19,6 +35,4 @@ def load_run_model(path: str | Path, device: torch.device = torch.device("cpu"))
     if not path.exists():
         raise FileNotFoundError(f"{path}: no model.pt (is this a finished run folder of recipes/train_acvg.py?)")
     record = torch.load(path, map_location=device, weights_only=True)
-    model = build_world_model(record["model_name"], record["image_size"], record["action_dim"], **record["model_kwargs"])
-    model.load_state_dict(record["model"])
-    return model.to(device).eval(), record
+    return model_from_record(record, device), record
