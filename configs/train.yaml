@@ -17,11 +17,16 @@ context: 5            # K observed frames
 horizon: 10           # T predicted frames in training
 test_horizon: 20      # T predicted frames at evaluation
 batch_size: 8
+# While the generator trains, the probability that a predicted step is fed the true future action a_t instead
+# of the phase's (held a_{K-1} in phase 1, the actor's in phase 3). 0 = the paper; 1 = teacher forcing.
+teacher_forcing: 0.0
 
 optim:
   lr: 1.0e-4
   betas: [0.5, 0.999]
   grad_clip: null     # max gradient norm, null for none
+  schedule: constant  # constant | cosine (each phase decays to 5% of lr)
+  warmup_steps: 0     # linear learning-rate warm-up at the start of each phase
 
 loss:
   p_l1: 1             # the paper's lambda_1 (exponent of the frame and flow error)
@@ -31,6 +36,9 @@ loss:
   adversarial: true
   adversarial_weight: 1.0e-4
   margin: 0.3         # MCNet's rule for skipping discriminator / generator updates
+  margin_skips_generator: false  # true (official): when the rule blocks the generator, skip its whole update
+  reduction: sum      # sum over the T steps (the paper's sums) | mean (the official code's means)
+  separate_gradients: false  # dual phase: true (official) = frame losses train the generator, the action loss the actor
   discriminator_lr: null   # null: optim.lr
   discriminator: {}   # build_discriminator kwargs: widths, kernel_sizes, negative_slope
 
@@ -45,6 +53,8 @@ init_checkpoint: null # a checkpoint (file) whose model weights initialize this 
 checkpoint_every: 500 # steps
 keep_checkpoints: 3
 log_every: 20
+health_every: 50     # steps between network-health measures in the logs (dead units, activation and
+                     # gradient norms per block, the prediction's sensitivity to the actions); 0: never
 
 eval:
   enabled: true

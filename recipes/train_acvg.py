@@ -89,10 +89,14 @@ def train(cfg: DictConfig) -> None:
     resolved = OmegaConf.to_yaml(cfg, resolve=True)
     config = TrainerConfig(
         phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, betas=tuple(cfg.optim.betas),
-        grad_clip=cfg.optim.grad_clip, discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
+        grad_clip=cfg.optim.grad_clip, lr_schedule=cfg.optim.schedule, warmup_steps=cfg.optim.warmup_steps,
+        discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
         p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,
         adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight, margin=cfg.loss.margin,
+        margin_skips_generator=cfg.loss.margin_skips_generator, loss_reduction=cfg.loss.reduction,
+        teacher_forcing=cfg.teacher_forcing, separate_gradients=cfg.loss.separate_gradients,
         checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,
+        health_every=cfg.health_every,
         autocast_dtype=resolve_autocast(cfg.precision, device), extra_state={"config": resolved},
     )
     logger = None

@@ -50,10 +50,23 @@ def test_reconstruction_loss_keys_are_configurable():
 def test_action_loss_squared_error_by_hand():
     action = torch.tensor([[[1.0, 0.0], [0.0, 0.0]]])  # [B=1, T=2, m=2]
     pred = torch.tensor([[[0.0, 0.0], [0.5, -0.5]]])
-    td = TensorDict({"action": action, "pred": {"action": pred}}, batch_size=[1, 2])
+    # ("pred", "action") is what the generator was fed (here the true actions, teacher-forced): not scored
+    td = TensorDict({"action": action, "pred": {"action_pred": pred, "action": action}}, batch_size=[1, 2])
     # step 1: 1^2 = 1; step 2: 0.25 + 0.25 = 0.5; summed: 1.5
     assert ActionLoss()(td)["loss_action"].item() == pytest.approx(1.5)
     assert ActionLoss(p=1)(td)["loss_action"].item() == pytest.approx(2.0)
+    # mean over batch, steps and dimensions (the official MSE): 1.5 / 4
+    assert ActionLoss(reduction="mean")(td)["loss_action"].item() == pytest.approx(0.375)
+
+
+def test_reconstruction_mean_reduction_divides_the_sum_by_the_horizon():
+    torch.manual_seed(0)
+    td = TensorDict({"frame": torch.rand(2, 4, 3, 8, 8), "flow": torch.rand(2, 4, 3, 8, 8),
+                     "pred": {"frame": torch.rand(2, 4, 3, 8, 8), "flow": torch.rand(2, 4, 3, 8, 8)}},
+                    batch_size=[2, 4])
+    summed, mean = ReconstructionLoss()(td), ReconstructionLoss(reduction="mean")(td)
+    for key in ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl"):
+        assert mean[key].item() == pytest.approx(summed[key].item() / 4, rel=1e-5)
 
 
 @pytest.mark.parametrize(

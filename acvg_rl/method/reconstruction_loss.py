@@ -31,7 +31,8 @@ class ReconstructionLoss(LossModule):
     Reads a [B, T] tensordict holding the targets ("frame", "flow") and the predictions (("pred", "frame"),
     ("pred", "flow")); returns loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl. `p_l1` and `p_gdl`
     are the paper's exponents lambda_1 and lambda_2 (1 in the paper); the terms are averaged over batch and
-    pixels and summed over the T predicted steps.
+    pixels and summed over the T predicted steps (reduction="sum", the paper's sums) or averaged over them
+    too (reduction="mean", the official code: then the loss scale does not depend on T).
     """
 
     @dataclass
@@ -47,8 +48,11 @@ class ReconstructionLoss(LossModule):
     tensor_keys: _AcceptedKeys
 
     def __init__(self, *, p_l1: int = 1, p_gdl: int = 1, weight_l1: float = 1.0, weight_gdl: float = 1.0,
-                 weight_flow: float = 1.0) -> None:
+                 weight_flow: float = 1.0, reduction: str = "sum") -> None:
         super().__init__()
+        if reduction not in ("sum", "mean"):
+            raise ValueError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
+        self.reduction = reduction
         self.p_l1, self.p_gdl = p_l1, p_gdl
         self.weight_l1, self.weight_gdl, self.weight_flow = weight_l1, weight_gdl, weight_flow
 
@@ -61,6 +65,7 @@ class ReconstructionLoss(LossModule):
         for name, target_key, pred_key, w in (("frame", k.frame, k.pred_frame, 1.0),
                                               ("flow", k.flow, k.pred_flow, self.weight_flow)):
             target, pred = tensordict.get(target_key), tensordict.get(pred_key)
-            out[f"loss_{name}"] = w * self.weight_l1 * lp_error(pred, target, self.p_l1).mean(0).sum()
-            out[f"loss_{name}_gdl"] = w * self.weight_gdl * gradient_difference(pred, target, self.p_gdl).mean(0).sum()
+            reduce = (lambda e: e.mean(0).sum()) if self.reduction == "sum" else (lambda e: e.mean())
+            out[f"loss_{name}"] = w * self.weight_l1 * reduce(lp_error(pred, target, self.p_l1))
+            out[f"loss_{name}_gdl"] = w * self.weight_gdl * reduce(gradient_difference(pred, target, self.p_gdl))
         return TensorDict(out, batch_size=[])

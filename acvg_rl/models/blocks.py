@@ -1,6 +1,7 @@
 """Shared convolutional blocks of the motion-content generators (ACVG, ACPNet, VANet, MCNet).
 
 Layouts follow the official ACVG TF2 code (src/acpnet.py): every encoder stage is a "same" conv + ReLU
+(or, by option, LeakyReLU / GELU, with optional GroupNorm)
 whose output is kept as a skip and then max-pooled by 2; the decoder upsamples bilinearly, convolves
 and adds the fused skip of that scale, and ends with a 1x1 conv over [features, x_t] and tanh.
 Tensors are channels-first [B, C, H, W].
@@ -24,11 +25,36 @@ def init_conv_(module: nn.Module) -> None:
                 nn.init.zeros_(m.bias)
 
 
-def conv_relu(in_channels: int, out_channels: int, kernel_size: int) -> nn.Sequential:
-    """A stride-1 "same" conv followed by ReLU (odd kernels only, so padding is symmetric)."""
+#: Hidden-layer non-linearities. "relu" is the official code's; PyTorch's ReLU has zero gradient at 0, so a
+#: unit that sees only the zero regions of a flow map (and a zero bias) never learns: "leaky_relu" (slope 0.2)
+#: and "gelu" keep a gradient there.
+ACTIVATIONS = ("relu", "leaky_relu", "gelu")
+NORMS = ("none", "group")
+
+
+def make_activation(name: str) -> nn.Module:
+    """The nn.Module for one of ACTIVATIONS."""
+    if name == "relu":
+        return nn.ReLU()
+    if name == "leaky_relu":
+        return nn.LeakyReLU(0.2)
+    if name == "gelu":
+        return nn.GELU()
+    raise ValueError(f"activation must be one of {ACTIVATIONS}, got {name!r}")
+
+
+def conv_act(in_channels: int, out_channels: int, kernel_size: int, activation: str = "relu",
+             norm: str = "none") -> nn.Sequential:
+    """A stride-1 "same" conv, optional GroupNorm, then the activation (odd kernels only: symmetric padding)."""
     if kernel_size % 2 != 1:
         raise ValueError(f"kernel sizes must be odd for 'same' padding, got {kernel_size}")
-    return nn.Sequential(nn.Conv2d(in_channels, out_channels, kernel_size, padding=kernel_size // 2), nn.ReLU())
+    if norm not in NORMS:
+        raise ValueError(f"norm must be one of {NORMS}, got {norm!r}")
+    layers: list[nn.Module] = [nn.Conv2d(in_channels, out_channels, kernel_size, padding=kernel_size // 2)]
+    if norm == "group":
+        layers.append(nn.GroupNorm(min(8, out_channels // 4) or 1, out_channels))
+    layers.append(make_activation(activation))
+    return nn.Sequential(*layers)
 
 
 def tile_action(action: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -42,14 +68,15 @@ class ConvEncoder(nn.Module):
     forward(x [B, C, H, W]) -> (bottleneck [B, widths[-1], H/2^n, W/2^n], skips at H, H/2, ..., H/2^(n-1)).
     """
 
-    def __init__(self, in_channels: int, widths: Sequence[int], kernel_sizes: Sequence[int]) -> None:
+    def __init__(self, in_channels: int, widths: Sequence[int], kernel_sizes: Sequence[int],
+                 activation: str = "relu", norm: str = "none") -> None:
         super().__init__()
         if len(widths) != len(kernel_sizes):
             raise ValueError(f"{len(widths)} widths but {len(kernel_sizes)} kernel sizes")
         self.widths = tuple(int(w) for w in widths)
         stages, c = [], in_channels
         for w, k in zip(self.widths, kernel_sizes):
-            stages.append(conv_relu(c, w, int(k)))
+            stages.append(conv_act(c, w, int(k), activation, norm))
             c = w
         self.stages = nn.ModuleList(stages)
         init_conv_(self)
@@ -69,15 +96,16 @@ class Combination(nn.Module):
     Widths are (w_n, w_{n-1}, w_n) of the encoder, as the official comb_conv1..3 (128, 64, 128).
     """
 
-    def __init__(self, in_channels: int, widths: Sequence[int], kernel_size: int = 3) -> None:
+    def __init__(self, in_channels: int, widths: Sequence[int], kernel_size: int = 3, activation: str = "relu",
+                 norm: str = "none") -> None:
         super().__init__()
         w_last = widths[-1]
         w_mid = widths[-2] if len(widths) > 1 else widths[-1]
         self.out_channels = w_last
         self.net = nn.Sequential(
-            conv_relu(in_channels, w_last, kernel_size),
-            conv_relu(w_last, w_mid, kernel_size),
-            conv_relu(w_mid, w_last, kernel_size),
+            conv_act(in_channels, w_last, kernel_size, activation, norm),
+            conv_act(w_last, w_mid, kernel_size, activation, norm),
+            conv_act(w_mid, w_last, kernel_size, activation, norm),
         )
         init_conv_(self)
 
@@ -88,13 +116,15 @@ class Combination(nn.Module):
 class SkipFusion(nn.Module):
     """Per-scale residual fusion: at scale i, concat the skips of every path -> two 3x3 conv + ReLU of width w_i."""
 
-    def __init__(self, in_widths: Sequence[Sequence[int]], widths: Sequence[int], kernel_size: int = 3) -> None:
+    def __init__(self, in_widths: Sequence[Sequence[int]], widths: Sequence[int], kernel_size: int = 3,
+                 activation: str = "relu", norm: str = "none") -> None:
         """in_widths[p][i]: channels of path p's skip at scale i; widths[i]: output channels at scale i."""
         super().__init__()
         fusers = []
         for i, w in enumerate(widths):
             c = sum(path[i] for path in in_widths)
-            fusers.append(nn.Sequential(conv_relu(c, w, kernel_size), conv_relu(w, w, kernel_size)))
+            fusers.append(nn.Sequential(conv_act(c, w, kernel_size, activation, norm),
+                                        conv_act(w, w, kernel_size, activation, norm)))
         self.fusers = nn.ModuleList(fusers)
         init_conv_(self)
 
@@ -102,34 +132,37 @@ class SkipFusion(nn.Module):
         return [fuse(torch.cat([path[i] for path in skips], dim=1)) for i, fuse in enumerate(self.fusers)]
 
 
-OUTPUT_MODES = ("tanh", "residual")
+OUTPUT_MODES = ("tanh", "residual", "warp")
 
 
 class Decoder(nn.Module):
     """Upsample-conv decoder with additive skips, then conv + [., x_t] + 1x1 conv, then the output:
     "tanh" (the official code) or "residual", x_t + F(...) clipped to [-1, 1] (the paper's
     x_{t+1} = x_t + F(x_t, o_t, a_t); its last layer starts at zero, so an untrained model copies the
-    last frame and training only has to learn the change).
+    last frame and training only has to learn the change), or "warp": the last layer gives a displacement
+    field d (in pixels) and a correction r, and x_{t+1} = clip(x_t sampled at p + d, bilinear, + r): camera
+    motion moves the image rather than blending it away. Also zero at the start (copy-last).
 
     forward(bottleneck [B, C, H/2^n, W/2^n], skips (fine to coarse), x_t [B, 3, H, W]) -> [B, 3, H, W] in [-1, 1].
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int], out_channels: int = 3, kernel_size: int = 3,
-                 output_mode: str = "tanh") -> None:
+                 output_mode: str = "tanh", activation: str = "relu", norm: str = "none") -> None:
         super().__init__()
         if output_mode not in OUTPUT_MODES:
             raise ValueError(f"output_mode must be one of {OUTPUT_MODES}, got {output_mode!r}")
         self.output_mode = output_mode
         ups, c = [], in_channels
         for w in reversed(widths):  # coarse to fine: each conv matches the skip it is added to
-            ups.append(conv_relu(c, w, kernel_size))
+            ups.append(conv_act(c, w, kernel_size, activation, norm))
             c = w
         self.ups = nn.ModuleList(ups)
-        self.refine = conv_relu(c, widths[0], kernel_size)
+        self.refine = conv_act(c, widths[0], kernel_size, activation, norm)
         # The last layer sees the current frame: the official decoder concatenates x_t before the 1x1 conv.
-        self.head = nn.Conv2d(widths[0] + out_channels, out_channels, 1)
+        head_out = out_channels + (2 if output_mode == "warp" else 0)
+        self.head = nn.Conv2d(widths[0] + out_channels, head_out, 1)
         init_conv_(self)
-        if output_mode == "residual":
+        if output_mode in ("residual", "warp"):
             nn.init.zeros_(self.head.weight)
 
     def forward(self, x: torch.Tensor, skips: Sequence[torch.Tensor], frame: torch.Tensor) -> torch.Tensor:
@@ -140,4 +173,17 @@ class Decoder(nn.Module):
         out = self.head(torch.cat([x, frame], dim=1))
         if self.output_mode == "residual":
             return (frame + out).clamp(-1.0, 1.0)
+        if self.output_mode == "warp":
+            return (warp(frame, out[:, :2]) + out[:, 2:]).clamp(-1.0, 1.0)
         return torch.tanh(out)
+
+
+def warp(image: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
+    """Backward warp: out[p] = image[p + displacement[p]] (bilinear, border padding); displacement [B, 2, H, W]
+    in pixels, channel 0 along x (width), 1 along y (height)."""
+    b, _, h, w = image.shape
+    ys, xs = torch.meshgrid(torch.linspace(-1, 1, h, device=image.device, dtype=image.dtype),
+                            torch.linspace(-1, 1, w, device=image.device, dtype=image.dtype), indexing="ij")
+    scale = torch.tensor([2.0 / max(w - 1, 1), 2.0 / max(h - 1, 1)], device=image.device, dtype=image.dtype)
+    grid = torch.stack([xs, ys], dim=-1)[None] + displacement.permute(0, 2, 3, 1).to(image.dtype) * scale
+    return F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=True)

@@ -90,9 +90,9 @@ class _MotionPath(nn.Module):
 
     def __init__(self, image_channels: int, action_channels_input: int, action_channels_bottleneck: int,
                  widths: Sequence[int], encoder_kernels: Sequence[int], convlstm_channels: int,
-                 convlstm_layers: int, kernel_size: int, convlstm_activation: str) -> None:
+                 convlstm_layers: int, kernel_size: int, convlstm_activation: str, activation: str, norm: str) -> None:
         super().__init__()
-        self.encoder = ConvEncoder(image_channels + action_channels_input, widths, encoder_kernels)
+        self.encoder = ConvEncoder(image_channels + action_channels_input, widths, encoder_kernels, activation, norm)
         self.lstm = ConvLSTM(widths[-1] + action_channels_bottleneck, convlstm_channels, convlstm_layers,
                              kernel_size, convlstm_activation)
 
@@ -117,6 +117,11 @@ class Generator(FramePredictor):
         image_channels: 3 for RGB.
         output_mode: "tanh" (official: tanh of the last conv) or "residual" (x_t + F, clipped to [-1, 1],
             the paper's eq. x_{t+1} = x_t + F(x_t, o_t, a_t); starts as copy-last, learns faster).
+        activation: hidden non-linearity of every conv block: "relu" (official), "leaky_relu" or "gelu".
+        norm: "none" (official) or "group" (GroupNorm after every hidden conv).
+        flow_scale: o_t (and o_t - o_{t-1}) is multiplied by this before the motion encoder (1 = official).
+            Flow maps are small (|o_t| ~ 0.05 on average); scaling them gives the motion path an input on the
+            scale of the content path's.
     """
 
     def __init__(
@@ -134,6 +139,9 @@ class Generator(FramePredictor):
         motion_inputs: Sequence[str] = ("velocity",),
         image_channels: int = 3,
         output_mode: str = "tanh",
+        activation: str = "relu",
+        norm: str = "none",
+        flow_scale: float = 1.0,
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -151,6 +159,7 @@ class Generator(FramePredictor):
         self.image_size, self.image_channels, self.action_dim = int(image_size), int(image_channels), int(action_dim)
         self.widths, self.action_join, self.action_path = widths, action_join, action_path
         self.motion_inputs = motion_inputs
+        self.flow_scale = float(flow_scale)
         self.action_conditioned = action_path != "none"
         self.bottleneck_size = image_size // down
         convlstm_channels = widths[-1] if convlstm_channels is None else int(convlstm_channels)
@@ -162,15 +171,18 @@ class Generator(FramePredictor):
         self.motion = nn.ModuleDict({
             name: _MotionPath(image_channels, action_channels("motion", "input"),
                               action_channels("motion", "bottleneck"), widths, encoder_kernels, convlstm_channels,
-                              convlstm_layers, kernel_size, convlstm_activation)
+                              convlstm_layers, kernel_size, convlstm_activation, activation, norm)
             for name in motion_inputs
         })
-        self.content = ConvEncoder(image_channels + action_channels("content", "input"), widths, encoder_kernels)
+        self.content = ConvEncoder(image_channels + action_channels("content", "input"), widths, encoder_kernels,
+                                   activation, norm)
         n_paths = len(motion_inputs)
         self.combination = Combination(
-            widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size)
-        self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size)
-        self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode)
+            widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size,
+            activation, norm)
+        self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size, activation, norm)
+        self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
+                               activation, norm)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -192,9 +204,9 @@ class Generator(FramePredictor):
 
     def _motion(self, flow: torch.Tensor, action: torch.Tensor, state: tuple[torch.Tensor, ...]):
         """Run every motion path; returns (ConvLSTM outputs, skips per path, new state)."""
-        inputs = {"velocity": flow}
+        inputs = {"velocity": flow * self.flow_scale}
         if "acceleration" in self.motion:
-            inputs["acceleration"] = flow - state[-1]
+            inputs["acceleration"] = (flow - state[-1]) * self.flow_scale
         outs, skips, new_state, i = [], [], [], 0
         for name, path in self.motion.items():
             n = len(path.lstm.state_names)

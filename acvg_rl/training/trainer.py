@@ -17,6 +17,7 @@ from tensordict import TensorDict
 from torch import nn
 from tqdm.auto import tqdm
 
+from acvg_rl.evaluation.health import gradient_norms, network_health
 from acvg_rl.method.action_loss import ActionLoss
 from acvg_rl.method.adversarial_loss import AdversarialLoss, margin_rule
 from acvg_rl.method.objective import ACVGObjective
@@ -27,6 +28,23 @@ from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint
 
 #: The terms that make up the generator's (and actor's) objective; the discriminator's are apart.
 MODEL_TERMS = ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_action")
+
+
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_factor(step: int, total: int, schedule: str = "constant", warmup: int = 0, min_ratio: float = 0.05) -> float:
+    """The learning-rate multiplier at `step` (0-based) of a phase of `total` steps: a linear warm-up over
+    `warmup` steps, then constant or a cosine decay to `min_ratio`. A pure function of the step, so a resumed
+    run gets the same rates as an uninterrupted one."""
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+    if warmup > 0 and step < warmup:
+        return (step + 1) / warmup
+    if schedule == "constant":
+        return 1.0
+    progress = (step - warmup) / max(1, total - warmup)
+    return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
 class TrainingDiverged(RuntimeError):
@@ -43,6 +61,9 @@ class TrainerConfig:
     lr: float = 1e-4
     betas: tuple[float, float] = (0.5, 0.999)
     grad_clip: float | None = None
+    lr_schedule: str = "constant"  # constant | cosine (per phase, to lr_min_ratio * lr)
+    warmup_steps: int = 0          # linear warm-up at each phase's start
+    lr_min_ratio: float = 0.05
     discriminator_lr: float | None = None
     p_l1: int = 1
     p_gdl: int = 1
@@ -51,9 +72,14 @@ class TrainerConfig:
     adversarial: bool = True
     adversarial_weight: float = 1e-4
     margin: float = 0.3
+    margin_skips_generator: bool = False  # official: a blocked adversarial term skips the whole model update
+    loss_reduction: str = "sum"    # sum over the T steps (paper) | mean (official code)
+    teacher_forcing: float = 0.0   # probability a predicted step gets the true a_t while the generator trains
+    separate_gradients: bool = False  # dual phase: frame losses -> generator only, action loss -> actor only
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
     log_every: int = 20
+    health_every: int = 0          # steps between network-health measures in the logs (0: never)
     autocast_dtype: torch.dtype | None = None
     progress: bool = True
     extra_state: dict[str, Any] = field(default_factory=dict)  # saved in every checkpoint (e.g. the config)
@@ -162,10 +188,15 @@ class Trainer:
             self._pending_optimizers = None
         objective = ACVGObjective(
             self.world_model, phase, c.context,
-            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight),
-            action=ActionLoss(p=c.p_action),
+            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight,
+                                              reduction=c.loss_reduction),
+            action=ActionLoss(p=c.p_action, reduction=c.loss_reduction),
             adversarial=AdversarialLoss(self.discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
+            teacher_forcing=c.teacher_forcing, separate_gradients=c.separate_gradients,
         )
+        for opt in self.optimizers.values():
+            for group in opt.param_groups:
+                group.setdefault("base_lr", group["lr"])
         return objective, params
 
     def train_step(self, objective: ACVGObjective, params: dict[str, list[nn.Parameter]]) -> dict[str, float]:
@@ -188,23 +219,36 @@ class Trainer:
         total = sum(losses[k] for k in MODEL_TERMS if k in losses)
         if update_g and "loss_adversarial" in losses:
             total = total + losses["loss_adversarial"]
+        skip_model = not update_g and c.margin_skips_generator
         for opt in self.optimizers.values():
             opt.zero_grad(set_to_none=True)
         total.backward()
+        health = c.health_every and (self.step + 1) % c.health_every == 0 and self.dist.is_main
+        if health:
+            values.update({f"health/{k}": v for k, v in gradient_norms(self.world_model).items()})
         if "loss_discriminator" in losses:
             # loss_adversarial reached the discriminator's weights too: only its own loss moves them.
             self.optimizers["discriminator"].zero_grad(set_to_none=True)
             if update_d:
                 losses["loss_discriminator"].backward()
+        factor = lr_factor(self.step, c.steps[self.phase], c.lr_schedule, c.warmup_steps, c.lr_min_ratio)
         for name, opt in self.optimizers.items():
             if name == "discriminator" and not update_d:
                 continue
+            if name != "discriminator" and skip_model:
+                continue
+            for group in opt.param_groups:
+                group["lr"] = group["base_lr"] * factor
             D.average_gradients(params[name], self.dist)
             if c.grad_clip:
                 torch.nn.utils.clip_grad_norm_(params[name], c.grad_clip)
             opt.step()
         D.broadcast_buffers(self.world_model, self.dist)
         D.broadcast_buffers(self.discriminator, self.dist)
+        if health:
+            context = batch[:, :c.context].select("frame", "flow", "action")
+            measures = network_health(self.world_model, context, batch.shape[1] - c.context)
+            values.update({f"health/{k}": v for k, v in measures.items()})
         values["loss_model"] = sum(values[k] for k in MODEL_TERMS if k in values)
         values["update_discriminator"], values["update_generator"] = float(update_d), float(update_g)
         return values

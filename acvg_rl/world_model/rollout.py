@@ -11,6 +11,13 @@ comes with x~_K. The action paired with x~_t (and fed to the generator at step t
   fixed        a_{K-1}, held (generator training phase)
   given        a_t from `future_actions` (a_K..a_{K+T-1})
 
+With `teacher_mask` [*, T] (bool), the steps where it is True take a_t from `future_actions` whatever the
+mode: teacher forcing (all True) or scheduled sampling (a random share) while training.
+
+Pairing convention (differs from the official code): x_t is paired with the action a_t taken at t, so
+a_t acts on the step x_t -> x_{t+1}, and o_0 = 0. The official code pairs o_{t+1} with a_t over the context,
+so there an action acts one step later than here.
+
 Whatever the mode, the actor's LSTMCell reads the action actually paired with each frame.
 Everything is differentiable; no gradient is stopped anywhere.
 """
@@ -76,7 +83,7 @@ class WorldModel(nn.Module):
         return keys + [("generator", n) for n in self.generator.state_names]
 
     # ------------------------------------------------------------------ stepwise API
-    def init_state(self, context: TensorDictBase) -> TensorDict:
+    def init_state(self, context: TensorDictBase, isolate_actor: bool = False) -> TensorDict:
         """Warm up over a context of batch [*, K] and return the state at t = K (holding x~_K, a~_K)."""
         frames, flows, actions, lead = self._check_context(context)
         b, k = frames.shape[:2]
@@ -89,13 +96,17 @@ class WorldModel(nn.Module):
         x_next, latent, gen = self.generator.step(frames[:, -1], flows[:, -1], actions[:, -1], gen)
         state = self._pack(x_next, x_next - frames[:, -1], latent, actions[:, -1], gen)
         if act is not None:
-            a_next, act = self.actor.step(actions[:, -1], latent, act)
+            a_next, act = self.actor.step(actions[:, -1], latent.detach() if isolate_actor else latent, act)
             self._pack_actor(state, a_next, act)
         return state.reshape(*lead)
 
-    def step(self, state: TensorDictBase, action: torch.Tensor | None = None) -> tuple[TensorDict, TensorDict]:
+    def step(self, state: TensorDictBase, action: torch.Tensor | None = None,
+             isolate_actor: bool = False) -> tuple[TensorDict, TensorDict]:
         """Pair `action` (a_t; None = closed loop: "action_pred", or "held_action" without an actor) with
-        the state's frame x~_t and predict t+1. Any batch dims. -> (state at t+1, prediction at t+1)."""
+        the state's frame x~_t and predict t+1. Any batch dims. -> (state at t+1, prediction at t+1).
+
+        isolate_actor: the generator sees a_t detached and the actor reads chi~_{t+1} detached, so frame
+        losses train only the generator and the action loss only the actor (the official separate tapes)."""
         lead = state.batch_size
         flat = state.reshape(-1)
         if action is None:
@@ -104,11 +115,12 @@ class WorldModel(nn.Module):
             action = action.reshape(-1, action.shape[-1])
         frame = flat.get("frame")
         gen = tuple(flat.get(("generator", n)) for n in self.generator.state_names)
-        x_next, latent, gen = self.generator.step(frame, flat.get("flow"), action, gen)
+        x_next, latent, gen = self.generator.step(frame, flat.get("flow"), action.detach() if isolate_actor else action,
+                                                  gen)
         new = self._pack(x_next, x_next - frame, latent, flat.get("held_action"), gen)
         if self.has_actor:
             act = tuple(flat.get(("actor", n)) for n in self.actor.state_names)
-            a_next, act = self.actor.step(action, latent, act)
+            a_next, act = self.actor.step(action, latent.detach() if isolate_actor else latent, act)
             self._pack_actor(new, a_next, act)
         new = new.reshape(*lead)
         return new, new.select(*self._prediction_keys())
@@ -120,9 +132,13 @@ class WorldModel(nn.Module):
         horizon: int,
         action_mode: str = "closed_loop",
         future_actions: torch.Tensor | None = None,
+        teacher_mask: torch.Tensor | None = None,
+        isolate_actor: bool = False,
     ) -> TensorDict:
         """Predict x~_K..x~_{K+T-1} (T = horizon) from a context of batch [*, K].
 
+        teacher_mask: optional bool [*, T]; where True, the step takes a_t from `future_actions`.
+        isolate_actor: see `step` (also at the last context step).
         Returns a TensorDict of batch [*, T]: "frame", "flow", "action" (paired with each frame),
         "latent" (if any) and "action_pred" (the actor's a~_t, if there is an actor).
         """
@@ -130,12 +146,16 @@ class WorldModel(nn.Module):
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
-        state = self.init_state(context)
+        state = self.init_state(context, isolate_actor)
         lead = state.batch_size
-        if action_mode == "given":
+        if action_mode == "given" or teacher_mask is not None:
             future_actions = self._check_future_actions(future_actions, lead, horizon)
         elif future_actions is not None:
-            raise ValueError(f"future_actions are only read in action_mode='given', not {action_mode!r}")
+            raise ValueError(f"future_actions are only read in action_mode='given' or with a teacher_mask, "
+                             f"not in {action_mode!r}")
+        if teacher_mask is not None and tuple(teacher_mask.shape) != (*lead, horizon):
+            raise ValueError(f"teacher_mask must be [{', '.join(map(str, lead))}, {horizon}], "
+                             f"got {list(teacher_mask.shape)}")
         closed = action_mode == "closed_loop" and self.has_actor
         keys = self._prediction_keys()
         outputs, actions = [state.select(*keys)], []
@@ -144,18 +164,21 @@ class WorldModel(nn.Module):
                 action = future_actions[..., i, :]
             else:
                 action = state.get("action_pred") if closed else state.get("held_action")
+                if teacher_mask is not None:
+                    action = torch.where(teacher_mask[..., i, None], future_actions[..., i, :], action)
             actions.append(action)
             if i < horizon - 1:
-                state, prediction = self.step(state, action)
+                state, prediction = self.step(state, action, isolate_actor)
                 outputs.append(prediction)
         out = torch.stack(outputs, dim=len(lead))
         out.set("action", torch.stack(actions, dim=len(lead)))
         return out
 
     def forward(self, context: TensorDictBase, horizon: int, action_mode: str = "closed_loop",
-                future_actions: torch.Tensor | None = None) -> TensorDict:
+                future_actions: torch.Tensor | None = None, teacher_mask: torch.Tensor | None = None,
+                isolate_actor: bool = False) -> TensorDict:
         """Same as `rollout` (so wrappers that call the module, e.g. DDP, run the rollout)."""
-        return self.rollout(context, horizon, action_mode, future_actions)
+        return self.rollout(context, horizon, action_mode, future_actions, teacher_mask, isolate_actor)
 
     def step_module(self) -> "WorldModelStep":
         """This model's one-step transition as a TensorDictModule (what the imagination env runs)."""

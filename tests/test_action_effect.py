@@ -1,0 +1,93 @@
+"""Does the generator read its actions? Behaviour on a small synthetic scene where the answer is known.
+
+A camera pans over a random texture; the action sets the direction and speed of the pan (a_0 = +1 moves the
+view 2 pixels right per frame, -1 left), and actions switch at random inside a window, so the held action
+is often wrong. A tiny ACVG-fa is trained for a few hundred steps with the cpu preset's generator options
+and training rule (read from configs/preset/cpu.yaml). Then, from one context, rolled out with the pan to the
+right and to the left, its predictions must move right and left: the measured image shift follows the sign
+of the action, and the two predictions differ far more than noise.
+"""
+
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+from acvg_rl.data.transforms import flow_maps
+from acvg_rl.evaluation.health import network_health
+from acvg_rl.models.registry import build_world_model
+from acvg_rl.training.trainer import Trainer, TrainerConfig
+
+PRESET = OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "preset" / "cpu.yaml")
+SIZE, K, T, SPEED = 16, 3, 3, 2
+WIDTHS = (8, 8, 16)
+
+
+def _pan_windows(gen: torch.Generator, batch: int, length: int, actions: torch.Tensor | None = None) -> TensorDict:
+    """[batch, length] windows of a 16x16 view panning over a 16 x 160 smooth random texture."""
+    texture = torch.rand(batch, 3, SIZE, 160, generator=gen)
+    texture = torch.nn.functional.avg_pool2d(texture, 3, 1, 1) * 2 - 1  # smooth a little: shifts are measurable
+    if actions is None:
+        sign = torch.where(torch.rand(batch, 1, generator=gen) < 0.5, -1.0, 1.0)
+        flips = torch.rand(batch, length, generator=gen) < 0.3  # the pan reverses at random
+        direction = sign * torch.cumprod(torch.where(flips, -1.0, 1.0), dim=1)
+        actions = torch.stack([direction, torch.zeros_like(direction)], dim=-1)
+    pos = 64 + torch.cat([torch.zeros(batch, 1), torch.cumsum(SPEED * actions[:, :-1, 0], 1)], 1).long()
+    frames = torch.stack([torch.stack([texture[b, :, :, p:p + SIZE] for p in pos[b]]) for b in range(batch)])
+    return TensorDict(frame=frames, flow=flow_maps(frames), action=actions, batch_size=[batch, length])
+
+
+def _shift(pred: torch.Tensor, ref: torch.Tensor, max_shift: int = 4) -> torch.Tensor:
+    """Per sample, the horizontal shift s (pixels) with pred[..., x] ~ ref[..., x + s] (best L1 on the overlap)."""
+    errs = []
+    for s in range(-max_shift, max_shift + 1):
+        a = pred[..., max_shift:SIZE - max_shift]
+        b = ref[..., max_shift + s:SIZE - max_shift + s]
+        errs.append((a - b).abs().flatten(1).mean(1))
+    return torch.stack(errs, 1).argmin(1) - max_shift
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    torch.manual_seed(0)
+    kwargs = {k: v for k, v in OmegaConf.to_container(PRESET.model.kwargs).items() if not k.startswith("actor")}
+    kwargs.update(widths=WIDTHS, convlstm_channels=16)
+    model = build_world_model("acvg_fa", SIZE, 2, **kwargs)
+    gen = torch.Generator().manual_seed(0)
+    config = TrainerConfig(phases=["generator"], steps={"generator": 300}, context=K, lr=2e-3, progress=False,
+                           adversarial=False, checkpoint_every=10**6, log_every=10**6,
+                           teacher_forcing=float(PRESET.get("teacher_forcing", 0.0)),
+                           loss_reduction=PRESET.loss.get("reduction", "sum"),
+                           grad_clip=PRESET.optim.get("grad_clip"), lr_schedule=PRESET.optim.get("schedule", "constant"),
+                           warmup_steps=int(PRESET.optim.get("warmup_steps", 0)))
+    Trainer(model, None, lambda: _pan_windows(gen, 8, K + T), config, tmp_path_factory.mktemp("ckpt")).run()
+    return model.eval()
+
+
+def test_predictions_move_with_the_action(trained):
+    gen = torch.Generator().manual_seed(123)
+    right = torch.tensor([1.0, 0.0]).expand(16, K + T, 2).clone()
+    window = _pan_windows(gen, 16, K + T, actions=right)
+    context = window[:, :K]
+    with torch.no_grad():
+        go_right = trained.rollout(context, T, "given", future_actions=right[:, K:])["frame"]
+        go_left = trained.rollout(context, T, "given", future_actions=-right[:, K:])["frame"]
+    last = context["frame"][:, -1]
+    # one step ahead: right pans show what was 2 px to the right, left pans what was 2 px to the left
+    assert (_shift(go_right[:, 0], last) > 0).float().mean() >= 0.9
+    assert (_shift(go_left[:, 0], last) < 0).float().mean() >= 0.9
+    # the two futures differ by far more than the prediction error of the right one
+    differ = (go_right - go_left).abs().mean()
+    error = (go_right - window[:, K:]["frame"]).abs().mean()
+    assert differ > 2 * error
+
+
+def test_motion_path_is_alive_after_training(trained):
+    gen = torch.Generator().manual_seed(7)
+    context = _pan_windows(gen, 8, K + T)[:, :K]
+    health = network_health(trained, context, T)
+    assert health["motion_velocity_encoder/dead_channels"] < 0.5
+    assert health["motion_velocity_encoder/zero_fraction"] < 0.6
+    assert health["action_effect"] > 0.05

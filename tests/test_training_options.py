@@ -1,0 +1,115 @@
+"""The objective's choices: teacher forcing, separate gradients in the dual phase, the loss reduction, the
+learning-rate schedule and the margin rule's reach."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from acvg_rl.method.objective import ACVGObjective
+from acvg_rl.method.phases import PHASES, configure_trainable
+from acvg_rl.training.trainer import Trainer, lr_factor
+from training_helpers import K, T, batch_sampler, tiny_discriminator, tiny_world_model, trainer_config
+
+
+def _window(seed: int = 0) -> TensorDict:
+    torch.manual_seed(seed)
+    return batch_sampler(batch_size=3)()
+
+
+def test_teacher_mask_feeds_the_true_action_exactly_where_set():
+    wm = tiny_world_model().eval()
+    w = _window()
+    ctx, future = w[:, :K], w[:, K:]["action"]
+    mask = torch.tensor([[True, False, True], [False, False, False], [True, True, True]])
+    out = wm.rollout(ctx, T, "fixed", future_actions=future, teacher_mask=mask)
+    held = ctx["action"][:, -1:].expand(-1, T, -1)
+    torch.testing.assert_close(out["action"], torch.where(mask[..., None], future, held))
+    # all True equals the "given" mode; in closed loop the unmasked steps take the actor's prediction
+    full = wm.rollout(ctx, T, "closed_loop", future_actions=future, teacher_mask=torch.ones(3, T, dtype=torch.bool))
+    torch.testing.assert_close(full["frame"], wm.rollout(ctx, T, "given", future_actions=future)["frame"])
+    closed = wm.rollout(ctx, T, "closed_loop", future_actions=future, teacher_mask=torch.zeros(3, T, dtype=torch.bool))
+    torch.testing.assert_close(closed["action"], closed["action_pred"])
+
+
+def test_teacher_mask_of_the_wrong_shape_is_refused():
+    wm = tiny_world_model().eval()
+    w = _window()
+    with pytest.raises(ValueError, match="teacher_mask"):
+        wm.rollout(w[:, :K], T, "fixed", future_actions=w[:, K:]["action"], teacher_mask=torch.ones(3, T + 1).bool())
+
+
+@pytest.mark.parametrize("teacher_forcing, expected", [(0.0, "held"), (1.0, "true")])
+def test_generator_phase_objective_feeds_held_or_true_actions(teacher_forcing, expected):
+    wm = tiny_world_model()
+    configure_trainable(wm, PHASES["generator"])
+    w = _window()
+    td = ACVGObjective(wm, PHASES["generator"], K, teacher_forcing=teacher_forcing).predict(w)
+    target = w[:, K:]["action"] if expected == "true" else w[:, K - 1:K]["action"].expand(-1, T, -1)
+    torch.testing.assert_close(td["pred", "action"], target)
+
+
+def test_teacher_forcing_is_off_in_the_actor_phase():
+    wm = tiny_world_model()
+    configure_trainable(wm, PHASES["actor"])
+    td = ACVGObjective(wm, PHASES["actor"], K, teacher_forcing=1.0).predict(_window())
+    torch.testing.assert_close(td["pred", "action"], td["pred", "action_pred"])  # its own closed loop
+
+
+def _grads(wm, phase, separate, term):
+    configure_trainable(wm, PHASES[phase])
+    losses = ACVGObjective(wm, PHASES[phase], K, separate_gradients=separate)(_window())
+    wm.zero_grad(set_to_none=True)
+    losses[term].backward()
+    norm = lambda m: sum(p.grad.abs().sum().item() for p in m.parameters() if p.grad is not None)  # noqa: E731
+    return norm(wm.generator), norm(wm.actor)
+
+
+def test_separate_gradients_keep_each_loss_on_its_own_network():
+    wm = tiny_world_model()
+    gen, act = _grads(wm, "dual", True, "loss_frame")
+    assert gen > 0 and act == 0  # the frame loss does not train the actor through the fed-back action
+    gen, act = _grads(wm, "dual", True, "loss_action")
+    assert gen == 0 and act > 0  # the action loss does not train the generator through the latent
+    # the joint backward (the default) lets both losses reach both networks
+    gen, act = _grads(wm, "dual", False, "loss_frame")
+    assert gen > 0 and act > 0
+    gen, act = _grads(wm, "dual", False, "loss_action")
+    assert gen > 0 and act > 0
+
+
+def test_lr_factor_warmup_then_cosine_by_hand():
+    assert lr_factor(0, 100, "constant") == 1.0
+    assert lr_factor(0, 100, "cosine", warmup=10) == pytest.approx(0.1)
+    assert lr_factor(9, 100, "cosine", warmup=10) == pytest.approx(1.0)
+    # halfway through the decay: min + (1 - min) / 2
+    assert lr_factor(55, 100, "cosine", warmup=10, min_ratio=0.05) == pytest.approx(0.05 + 0.95 * 0.5)
+    assert lr_factor(100, 100, "cosine", min_ratio=0.05) == pytest.approx(0.05)
+    assert lr_factor(25, 100, "cosine", min_ratio=0.0) == pytest.approx(0.5 * (1 + math.cos(math.pi / 4)))
+    with pytest.raises(ValueError, match="schedule"):
+        lr_factor(0, 10, "linear")
+
+
+def test_trainer_applies_the_schedule_to_every_optimizer(tmp_path):
+    wm, disc = tiny_world_model(), tiny_discriminator()
+    trainer = Trainer(wm, disc, batch_sampler(), trainer_config(phases=["generator"], steps={"generator": 4},
+                                                                lr_schedule="cosine", warmup_steps=2), tmp_path)
+    objective, params = trainer._setup_phase()
+    trainer.train_step(objective, params)  # step 0 of 4: warm-up 1/2
+    for opt in trainer.optimizers.values():
+        assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 * 0.5)
+
+
+def test_margin_rule_skipping_the_generator_freezes_the_model(tmp_path, monkeypatch):
+    import acvg_rl.training.trainer as trainer_module
+    monkeypatch.setattr(trainer_module, "margin_rule", lambda real, fake, margin: (True, False))
+    for skip in (True, False):
+        wm, disc = tiny_world_model(), tiny_discriminator()
+        before = {k: v.clone() for k, v in wm.generator.state_dict().items()}
+        trainer = Trainer(wm, disc, batch_sampler(), trainer_config(phases=["generator"], steps={"generator": 1},
+                                                                    margin_skips_generator=skip), tmp_path / str(skip))
+        objective, params = trainer._setup_phase()
+        trainer.train_step(objective, params)
+        unchanged = all(torch.equal(before[k], v) for k, v in wm.generator.state_dict().items())
+        assert unchanged == skip
