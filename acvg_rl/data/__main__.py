@@ -15,14 +15,15 @@ import logging
 import sys
 import warnings
 
-from acvg_rl.data.dataset import BuildOptions, build_dataset, read_metadata
+from acvg_rl.data.dataset import BuildOptions, build_dataset, verify_dataset
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.sources import FORMATS, iter_episodes
 
 
 def info(root: str) -> dict:
-    """The summary `info` prints: counts, image size, action dimension, source and splits."""
-    metadata = read_metadata(root)
+    """The summary `info` prints: counts, image size, action dimension, source and splits; every file of
+    the dataset checked first (a DataError names the first that is not what a build writes)."""
+    metadata = verify_dataset(root)
     keys = ("num_episodes", "num_frames", "num_clips", "image_size", "action_dim", "source", "splits",
             "action_normalizers", "time_step", "skipped_episodes", "options")
     return {k: metadata[k] for k in keys}

@@ -5,6 +5,11 @@ Layout of a dataset folder::
     DIR/metadata.json           written last: its presence marks a complete build
     DIR/{train,test}/            a LazyMemmapStorage dump (memory-mapped, loads without copying)
 
+Loading never goes through torchrl's checkpointer (it would unpickle what a folder lists and grow
+short files on disk): every file is checked against metadata.json first, then mapped read-only
+(storage_files.py). A build replaces only a folder that is verifiably a dataset and removes only the
+files a build writes.
+
 Each storage row is one frame: "frame" uint8 [3, H, W], "action" float32 [m], "episode" (index of the
 source episode), "clip" (global clip id, the SliceSampler's trajectory key) and "t" (frame index in the
 source episode, after the frame stride). Flow maps are computed from the sampled window (transforms.py).
@@ -24,17 +29,20 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer, TensorStorage
 from tqdm.auto import tqdm
 
 from acvg_rl.data.episode import Episode
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.preprocess import clip_bounds, preprocess_episode
+from acvg_rl.data.storage_files import SPLIT_FILES, is_partial_build, open_split
 from acvg_rl.data.transforms import ActionNoise, WindowToModelInputs
 
 METADATA_FILE = "metadata.json"
 SPLITS = ("train", "test")
 FORMAT_VERSION = 1
+#: the image sizes a build accepts (the models need a multiple of 8; larger ones exhaust memory)
+IMAGE_SIZE_RANGE = (8, 1024)
 
 
 @dataclass(frozen=True)
@@ -47,6 +55,20 @@ class BuildOptions:
     frame_stride: int = 1
     train_window: int = 15
     test_window: int = 25
+
+    def __post_init__(self) -> None:
+        lo, hi = IMAGE_SIZE_RANGE
+        checks = [
+            ("image_size", self.image_size, lo <= self.image_size <= hi, f"an integer in [{lo}, {hi}]"),
+            ("clip_length", self.clip_length, self.clip_length >= 1, "at least 1"),
+            ("clip_gap", self.clip_gap, self.clip_gap >= 0, "0 or more"),
+            ("frame_stride", self.frame_stride, self.frame_stride >= 1, "at least 1 (2 doubles the interval)"),
+            ("train_window", self.train_window, self.train_window >= 2, "at least 2 (K+T frames)"),
+            ("test_window", self.test_window, self.test_window >= 2, "at least 2 (K+T frames)"),
+        ]
+        for name, value, ok, allowed in checks:
+            if not isinstance(value, int) or isinstance(value, bool) or not ok:
+                raise DataError(f"build option {name} (--{name.replace('_', '-')}) = {value!r}: expected {allowed}")
 
     def min_length(self, split: str) -> int:
         return self.train_window if split == "train" else self.test_window
@@ -73,17 +95,16 @@ def build_dataset(
     The build goes to a hidden ``.NAME.partial`` folder that is renamed into place only once complete,
     so a killed build never leaves a folder that loads; running it again starts that folder afresh.
     A clip shorter than its split's window is skipped with a warning naming it; it is an error if no
-    window is left at all.
+    window is left at all. `output` must be new, empty, or (with `overwrite`) a dataset that `info`
+    accepts and that holds nothing but what a build writes: only those files are removed.
     """
-    output = Path(output)
-    if (output / METADATA_FILE).exists() and not overwrite:
-        raise DataError(f"{output}: a complete dataset is already there; pass overwrite=True (--overwrite) to rebuild")
-    if output.exists() and not (output / METADATA_FILE).exists() and (not output.is_dir() or any(output.iterdir())):
-        # the build replaces the output folder at the end: never delete something that is not a dataset
-        raise DataError(f"{output}: exists and is not a dataset folder; refusing to replace it "
-                        f"(choose a new or empty folder)")
+    given = Path(output)
+    output = _check_output(given, overwrite)
     partial = output.parent / f".{output.name}.partial"
     if partial.exists():
+        if not partial.is_dir() or partial.is_symlink() or not is_partial_build(partial):
+            raise DataError(f"{partial}: exists but is not what an interrupted build leaves; refusing to remove "
+                            f"it (move it away to build {output})")
         shutil.rmtree(partial)  # a build that was killed: start it again
     try:
         metadata = _write_partial(episodes, partial, output, options, progress, total)
@@ -91,10 +112,54 @@ def build_dataset(
         shutil.rmtree(partial, ignore_errors=True)  # bad input is not an interrupted build: leave nothing
         raise
     _fsync_write(partial / METADATA_FILE, json.dumps(metadata, indent=1))
-    if output.exists():
-        shutil.rmtree(output)
+    if output.is_dir() and not any(output.iterdir()):
+        output.rmdir()  # the empty folder the user gave
+    elif output.exists():
+        _remove_built_dataset(output)
     os.replace(partial, output)
-    return output
+    return given
+
+
+def _check_output(output: Path, overwrite: bool) -> Path:
+    """The output folder, absolute; refuses one whose replacement could lose anything not built here."""
+    resolved = output.resolve()
+    cwd = Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents:
+        raise DataError(f"{output}: is the current folder (or holds it); choose a new folder to build into, "
+                        f"e.g. {output / 'dataset'}")
+    if output.is_symlink() or (output.exists() and not output.is_dir()):
+        raise DataError(f"{output}: exists and is not a folder; refusing to replace it")
+    if output.is_dir() and any(output.iterdir()):
+        try:
+            verify_dataset(output)
+        except DataError as e:
+            # the same reason `info` gives: the folder is not (all) a dataset, so nothing in it is ours to delete
+            raise DataError(f"{output}: exists and is not a dataset folder this tool built ({e}); refusing to "
+                            f"replace it (choose a new or empty folder)") from None
+        if not overwrite:
+            raise DataError(f"{output}: a complete dataset is already there; pass overwrite=True (--overwrite) "
+                            f"to rebuild")
+    return resolved
+
+
+def _built_files(root: Path) -> list[Path]:
+    """Every file of a verified dataset folder (what `_remove_built_dataset` may delete)."""
+    files = [root / METADATA_FILE]
+    for split in SPLITS:
+        if (root / split).is_dir():
+            files += [root / split / name for name in sorted(SPLIT_FILES)]
+    return files
+
+
+def _remove_built_dataset(root: Path) -> None:
+    """Delete a dataset folder file by file; a folder that is not one exactly is left untouched."""
+    verify_dataset(root)
+    for path in _built_files(root):
+        path.unlink()
+    for split in SPLITS:
+        if (root / split).is_dir():
+            (root / split).rmdir()  # fails (and keeps it) if anything else appeared in the meantime
+    root.rmdir()
 
 
 def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, options: BuildOptions, progress: bool,
@@ -105,9 +170,12 @@ def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, opt
     counts = {s: {"frames": 0, "clips": 0, "episodes": 0} for s in SPLITS}
     chunk_files: dict[str, list[Path]] = {s: [] for s in SPLITS}
     skipped: list[str] = []
-    sources, normalizers, time_steps, action_dims = set(), set(), set(), set()
+    sources = set()
+    first: dict[str, tuple[Any, str]] = {}  # property -> (value, the first episode that had it)
     bar = tqdm(episodes, total=total, desc=f"building {output.name}", unit="episode", disable=not progress)
+    num_read = 0
     for episode_index, raw in enumerate(bar):
+        num_read += 1
         episode = preprocess_episode(raw, options.image_size, options.frame_stride)
         bounds = clip_bounds(len(episode), options.clip_length, options.clip_gap, options.min_length(episode.split))
         if not bounds:
@@ -117,12 +185,10 @@ def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, opt
             skipped.append(episode.episode_id)
             continue
         sources.add(episode.source)
-        normalizers.add(tuple(episode.action_normalizers))
-        time_steps.add(round(episode.time_step, 9))
-        action_dims.add(episode.action_dim)
-        if len(action_dims) > 1:
-            raise DataError(f"episode {episode.episode_id!r}: action dimension {episode.action_dim}, "
-                            f"but earlier episodes have {sorted(action_dims - {episode.action_dim})}")
+        for name, value in (("action dimension", episode.action_dim),
+                            ("time step", round(episode.time_step, 9)),
+                            ("action normalizers", list(episode.action_normalizers))):
+            _check_same(first, name, value, episode)
         split = episode.split
         for start, stop in bounds:
             path = chunks / f"{split}_{len(chunk_files[split]):07d}.npz"
@@ -132,6 +198,8 @@ def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, opt
             counts[split]["frames"] += stop - start
             counts[split]["clips"] += 1
         counts[split]["episodes"] += 1
+    if num_read == 0:
+        raise DataError(f"{output}: the input holds no episodes (every file was empty?); nothing to build")
     if not any(c["clips"] for c in counts.values()):
         raise DataError(f"{output}: no episode is long enough for one window "
                         f"(train {options.train_window}, test {options.test_window} frames); skipped {skipped}")
@@ -164,14 +232,13 @@ def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, opt
         del storage
     shutil.rmtree(chunks)
 
-    (normalizer,) = normalizers if len(normalizers) == 1 else (None,)
     metadata = {
         "format_version": FORMAT_VERSION,
         "source": sorted(sources)[0] if len(sources) == 1 else sorted(sources),
         "image_size": [options.image_size, options.image_size],
-        "action_dim": action_dims.pop(),
-        "action_normalizers": list(normalizer) if normalizer else None,
-        "time_step": time_steps.pop() if len(time_steps) == 1 else sorted(time_steps),
+        "action_dim": first["action dimension"][0],
+        "action_normalizers": first["action normalizers"][0] or None,
+        "time_step": first["time step"][0],
         "options": options.__dict__,
         "num_episodes": sum(c["episodes"] for c in counts.values()),
         "num_frames": sum(c["frames"] for c in counts.values()),
@@ -182,34 +249,122 @@ def _write_partial(episodes: Iterable[Episode], partial: Path, output: Path, opt
     return metadata
 
 
+def _describe(episode: Episode) -> str:
+    where = episode.extra.get("file") or episode.extra.get("folder")
+    return f"episode {episode.episode_id!r}" + (f" ({where})" if where else f" ({episode.source})")
+
+
+def _check_same(first: dict[str, tuple[Any, str]], name: str, value: Any, episode: Episode) -> None:
+    """One dataset, one action space and one clock: the first episode with another value is refused."""
+    if name not in first:
+        first[name] = (value, _describe(episode))
+        return
+    expected, origin = first[name]
+    if value != expected:
+        raise DataError(f"{_describe(episode)}: {name} {value}, but {origin} has {expected}; every episode of "
+                        f"one dataset must share its {name} (build them into separate datasets)")
+
+
 def read_metadata(root: str | Path) -> dict[str, Any]:
-    """The metadata of a complete dataset; a DataError if the folder is not one (or an interrupted build)."""
+    """The metadata of a complete dataset; a DataError if the folder is not one (or an interrupted build).
+
+    Every key a build writes is checked for presence and type, and the counts for consistency."""
     root = Path(root)
     path = root / METADATA_FILE
-    if not path.exists():
+    if not path.is_file():
         hint = " (an interrupted build? run the build again)" if (root.parent / f".{root.name}.partial").exists() else ""
         raise DataError(f"{root}: not a built dataset, {METADATA_FILE} is missing{hint}")
     try:
         metadata = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: cannot read ({e})") from None
     except json.JSONDecodeError as e:
         raise DataError(f"{path}: not valid JSON ({e})") from None
     if not isinstance(metadata, dict):
         raise DataError(f"{path}: expected a JSON object, got {type(metadata).__name__}")
     if metadata.get("format_version") != FORMAT_VERSION:
         raise DataError(f"{path}: format_version {metadata.get('format_version')}, expected {FORMAT_VERSION}")
+    _check_metadata(metadata, path)
     return metadata
 
 
-def load_storage(root: str | Path, split: str) -> LazyMemmapStorage:
-    """Memory-map one split's storage (no copy, no decoding)."""
+def _is_count(x: Any, minimum: int = 0) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= minimum
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _check_metadata(m: dict[str, Any], path: Path) -> None:
+    lo, hi = IMAGE_SIZE_RANGE
+    checks = {
+        "source": (lambda v: isinstance(v, str) or (isinstance(v, list) and all(isinstance(x, str) for x in v)),
+                   "a name or a list of names"),
+        "image_size": (lambda v: isinstance(v, list) and len(v) == 2 and v[0] == v[1] and _is_count(v[0], lo)
+                       and v[0] <= hi, f"[S, S] with S in [{lo}, {hi}]"),
+        "action_dim": (lambda v: _is_count(v, 1), "an integer >= 1"),
+        "action_normalizers": (lambda v: v is None or (isinstance(v, list) and all(_is_number(x) for x in v)),
+                               "null or a list of numbers"),
+        "time_step": (lambda v: _is_number(v) and v > 0, "a positive number of seconds"),
+        "options": (lambda v: isinstance(v, dict), "an object"),
+        "num_episodes": (_is_count, "an integer >= 0"),
+        "num_frames": (_is_count, "an integer >= 0"),
+        "num_clips": (_is_count, "an integer >= 0"),
+        "splits": (lambda v: isinstance(v, dict) and set(v) == set(SPLITS) and all(
+            isinstance(c, dict) and set(c) == {"frames", "clips", "episodes"} and all(map(_is_count, c.values()))
+            for c in v.values()), '{"train": {"frames", "clips", "episodes"}, "test": {...}} of integers >= 0'),
+        "skipped_episodes": (lambda v: isinstance(v, list), "a list"),
+    }
+    for key, (ok, expected) in checks.items():
+        if key not in m:
+            raise DataError(f"{path}: missing key {key!r} (expected {expected})")
+        if not ok(m[key]):
+            raise DataError(f"{path}: key {key!r} is {json.dumps(m[key])[:80]}, expected {expected}")
+    for total, part in (("num_frames", "frames"), ("num_clips", "clips"), ("num_episodes", "episodes")):
+        parts = sum(m["splits"][s][part] for s in SPLITS)
+        if m[total] != parts:
+            raise DataError(f"{path}: {total} is {m[total]} but the splits hold {parts} {part}")
+    for s in SPLITS:
+        c = m["splits"][s]
+        if (c["frames"] == 0) != (c["clips"] == 0) or c["clips"] > c["frames"]:
+            raise DataError(f"{path}: split {s!r} has {c['frames']} frames in {c['clips']} clips")
+    if m["action_normalizers"] is not None and len(m["action_normalizers"]) != m["action_dim"]:
+        raise DataError(f"{path}: {len(m['action_normalizers'])} action normalizers for action_dim "
+                        f"{m['action_dim']}")
+
+
+def verify_dataset(root: str | Path) -> dict[str, Any]:
+    """The metadata of a dataset whose every file has been checked (what `info` reports); else a DataError.
+
+    A dataset folder holds metadata.json and one storage folder per non-empty split, and nothing else."""
     root = Path(root)
     metadata = read_metadata(root)
-    n = metadata["splits"][split]["frames"]
-    if n == 0:
+    expected = {METADATA_FILE} | {s for s in SPLITS if metadata["splits"][s]["frames"]}
+    for entry in sorted(root.iterdir()):
+        if entry.name not in expected:
+            raise DataError(f"{entry}: not something a dataset build writes (a dataset folder holds only "
+                            f"{', '.join(sorted(expected))})")
+    for split in SPLITS:
+        counts = metadata["splits"][split]
+        if counts["frames"]:
+            open_split(root / split, counts["frames"], metadata["image_size"][0], metadata["action_dim"],
+                       counts["clips"])
+    return metadata
+
+
+def load_storage(root: str | Path, split: str) -> TensorStorage:
+    """Memory-map one split's storage read-only (no copy, no decoding, no pickle), its files checked first."""
+    root = Path(root)
+    metadata = read_metadata(root)
+    if split not in SPLITS:
+        raise DataError(f"{root}: no split {split!r}; expected one of {', '.join(SPLITS)}")
+    counts = metadata["splits"][split]
+    if counts["frames"] == 0:
         raise DataError(f"{root}: the {split} split is empty")
-    storage = LazyMemmapStorage(n, scratch_dir=root / split, existsok=True)
-    storage.loads(root / split)
-    return storage
+    rows = open_split(root / split, counts["frames"], metadata["image_size"][0], metadata["action_dim"],
+                      counts["clips"])
+    return TensorStorage(rows, max_size=counts["frames"])
 
 
 def make_replay_buffer(
