@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,7 +44,8 @@ class Episode:
 
     def validate(self) -> None:
         """Refuse an episode that breaks the schema; the message names the episode."""
-        where = f"episode {self.episode_id!r} ({self.source})"
+        origin = self.extra.get("file") or self.extra.get("folder") or self.source
+        where = f"{origin}: episode {self.episode_id!r}"
         f, a = self.frames, self.actions
         if not isinstance(f, np.ndarray) or f.dtype != np.uint8 or f.ndim != 4 or f.shape[-1] != 3:
             raise DataError(f"{where}: frames must be uint8 [T,H,W,3], got "
@@ -50,11 +53,19 @@ class Episode:
         if not isinstance(a, np.ndarray) or a.dtype != np.float32 or a.ndim != 2:
             raise DataError(f"{where}: actions must be float32 [T,m], got "
                             f"{getattr(a, 'dtype', type(a))} {getattr(a, 'shape', '')}")
+        if f.shape[0] == 0:
+            raise DataError(f"{where}: no frames; an episode needs at least one frame")
+        if f.shape[1] == 0 or f.shape[2] == 0:
+            raise DataError(f"{where}: frames of size {f.shape[2]}x{f.shape[1]} (WxH); expected a non-empty image")
+        if a.shape[1] == 0:
+            raise DataError(f"{where}: actions of dimension 0; expected at least one action value per frame")
         if f.shape[0] != a.shape[0]:
             raise DataError(f"{where}: {f.shape[0]} frames but {a.shape[0]} actions; expected one action per frame")
         if not np.isfinite(a).all():
             bad = int(np.argwhere(~np.isfinite(a))[0][0])
             raise DataError(f"{where}: action at frame {bad} is NaN or infinite")
+        if not (isinstance(self.time_step, numbers.Real) and math.isfinite(self.time_step) and self.time_step > 0):
+            raise DataError(f"{where}: time_step must be a positive number of seconds, got {self.time_step!r}")
         if self.split not in ("train", "test"):
             raise DataError(f"{where}: split must be 'train' or 'test', got {self.split!r}")
         if self.action_normalizers and len(self.action_normalizers) != a.shape[1]:

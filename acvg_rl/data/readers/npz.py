@@ -35,7 +35,26 @@ from acvg_rl.data.readers.png_csv import SPLITS, check_normalizers, first_non_fi
 DEFAULT_TIME_STEP = 0.1
 
 
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip's first local header, or an empty zip
+_NPY_MAGIC = b"\x93NUMPY"
+
+
+def _check_signature(path: Path) -> None:
+    """Name what the file is before numpy guesses (it would call any non-zip, non-.npy file pickled data)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(6)
+    except OSError as e:
+        raise DataError(f"{path}: cannot read as .npz: {e}") from e
+    if head.startswith(_NPY_MAGIC):
+        raise DataError(f"{path}: expected an .npz archive (np.savez), got a single .npy array")
+    if not head.startswith(_ZIP_MAGIC):
+        what = "an empty file" if not head else f"a file starting with {head!r}"
+        raise DataError(f"{path}: not an .npz archive (no zip signature; {what}); write one with np.savez")
+
+
 def _load(path: Path) -> tuple[np.ndarray, np.ndarray, float]:
+    _check_signature(path)
     try:
         z = np.load(path, allow_pickle=False)
         if not isinstance(z, np.lib.npyio.NpzFile):

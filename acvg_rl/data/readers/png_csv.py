@@ -9,7 +9,8 @@ Layout (split from the folder; without ``train/`` and ``test/`` every episode fo
 
 - Frames: every ``*.png`` of the episode folder, in natural order of the numbers in their names
   (``frame_2.png`` before ``frame_10.png``); 8-bit gray, RGB or RGBA (alpha is dropped), all one size.
-  Two names that sort equal (``f_1.png`` and ``f_01.png``) are refused as ambiguous.
+  Two names that sort equal (``f_1.png`` and ``f_01.png``) are refused as ambiguous, and numbered names
+  must be consecutive (the last number of each name): a gap is a missing frame.
 - ``actions.csv``: one row per frame, ``m`` numeric comma-separated columns, already normalized
   (raw / normalizer, so roughly in [-1, 1]); an optional header row (names, no numbers); blank lines
   are ignored.
@@ -37,6 +38,7 @@ SPLITS = ("train", "test")
 ACTIONS_FILE = "actions.csv"
 
 _DIGITS = re.compile(r"(\d+)")
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def natural_key(name: str) -> tuple:
@@ -136,6 +138,9 @@ def read_actions_csv(path: Path) -> np.ndarray:
             raise DataError(f"{path}: line {line}: expected {len(cells)} numbers, got {','.join(cells)!r}") from None
         if not all(math.isfinite(v) for v in values):
             raise DataError(f"{path}: line {line}: action is NaN or infinite: {','.join(cells)!r}")
+        if any(abs(v) > _FLOAT32_MAX for v in values):
+            raise DataError(f"{path}: line {line}: action {','.join(cells)!r} overflows float32 (largest "
+                            f"{_FLOAT32_MAX:.4g}); actions are normalized, roughly in [-1, 1]")
         width = len(cells)
         rows.append(values)
     if not rows:
@@ -154,7 +159,19 @@ def _frame_paths(folder: Path) -> list[Path]:
     for a, b in zip(pngs, pngs[1:]):
         if natural_key(a.name) == natural_key(b.name):
             raise DataError(f"{folder}: frames {a.name} and {b.name} have the same number; their order is ambiguous")
+    numbers = [_frame_number(p) for p in pngs]
+    if all(n is not None for n in numbers):  # numbered frames: a missing number is a missing frame
+        for p, q, n, m in zip(pngs, pngs[1:], numbers, numbers[1:]):
+            if m != n + 1:
+                raise DataError(f"{folder}: frame numbers jump from {p.name} to {q.name}; frames must be numbered "
+                                f"consecutively (a missing frame would silently join two moments)")
     return pngs
+
+
+def _frame_number(path: Path) -> int | None:
+    """The last number in a frame's name (frame_0012.png -> 12), or None."""
+    found = _DIGITS.findall(path.stem)
+    return int(found[-1]) if found else None
 
 
 def read_png_csv(

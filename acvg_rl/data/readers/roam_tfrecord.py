@@ -23,6 +23,7 @@ the frames and at 10 Hz (one action line per 3 frames) for the controls.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -113,8 +114,12 @@ def tfrecord_files(root: Path) -> list[tuple[str, Path]]:
 
 def read_roam_tfrecord(root: str | os.PathLike) -> Iterator[Episode]:
     """Yield one validated RGB :class:`Episode` per record of a RoAM TFRecord root (layout in the module docstring)."""
-    for split, path in tfrecord_files(Path(root)):
+    files = tfrecord_files(Path(root))
+    total = 0
+    for split, path in files:
+        count = 0
         for rec in _records(path):
+            count += 1
             i, folder_name = rec["record"], rec["folder_name"]
             tail = _tail(folder_name)
             yield Episode(
@@ -127,3 +132,10 @@ def read_roam_tfrecord(root: str | os.PathLike) -> Iterator[Episode]:
                 time_step=ROAM_TIME_STEP,
                 extra={"folder_name": folder_name, "file": str(path), "record": i},
             )
+        if count == 0:
+            warnings.warn(f"{path}: holds no records ({path.stat().st_size} bytes); nothing read from it",
+                          stacklevel=2)
+        total += count
+    if total == 0:
+        raise DataError(f"{root}: none of the {len(files)} .tfrecord files holds a record "
+                        f"(first: {files[0][1]}); nothing to read")

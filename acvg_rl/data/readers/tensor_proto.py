@@ -142,6 +142,7 @@ def parse_tensor_proto(data: Buffer, where: str = "TensorProto", *, copy: bool =
             if wire != WIRE_BYTES:
                 raise DataError(f"{where}: string_val has protobuf wire type {wire}")
             strings.append(bytes(value))
+        _check_expansion(len(strings), n, 8, len(data), where, name, shape)
         values = _fill(strings, n, where, name)
         out = np.empty(n, dtype=object)
         out[:] = values
@@ -157,7 +158,17 @@ def parse_tensor_proto(data: Buffer, where: str = "TensorProto", *, copy: bool =
         arr = arr.astype(dt.newbyteorder("="), copy=False)
         return arr.copy() if copy else arr
     values = _values_from_field(code, entries, where)
+    _check_expansion(len(values), n, dt.itemsize, len(data), where, name, shape)
     return _fill(values, n, where, name).astype(dt.newbyteorder("="), copy=False).reshape(shape)
+
+
+def _check_expansion(count: int, n: int, itemsize: int, input_bytes: int, where: str, name: str,
+                     shape: tuple) -> None:
+    """Refuse, before any allocation, a tensor whose few values would be repeated into more bytes than
+    the serialized tensor itself holds: memory stays bounded by the input's size."""
+    if 0 < count < n and n * itemsize > input_bytes:  # none at all: _fill's own message
+        raise DataError(f"{where}: {name} tensor declares shape {list(shape)} ({n * itemsize} bytes) but holds "
+                        f"only {count} value(s) in {input_bytes} bytes; refusing to expand it")
 
 
 def _fill(values, n: int, where: str, name: str):
