@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "info":
             print(json.dumps(info(args.dir)))
             return 0
+        for flag, value in (("--num-train-frames", args.num_train_frames), ("--num-test-frames", args.num_test_frames)):
+            if value < 0:
+                raise DataError(f"{flag} {value}: expected 0 or more frames")
         options = BuildOptions(image_size=args.image_size, clip_length=args.clip_length, clip_gap=args.clip_gap,
                                frame_stride=args.frame_stride, train_window=args.train_window,
                                test_window=args.test_window)

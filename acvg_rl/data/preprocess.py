@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 from acvg_rl.data.episode import Episode
+from acvg_rl.data.errors import DataError
 
 
 def resize_frames(frames: np.ndarray, image_size: int) -> np.ndarray:
@@ -32,6 +33,8 @@ def clip_bounds(length: int, clip_length: int = 50, clip_gap: int = 10, min_leng
     """[start, stop) of each clip: clips of `clip_length` frames, `clip_gap` frames dropped between clips
     (the paper keeps consecutive clips independent). A last, shorter clip is kept if it has at least
     `min_length` frames."""
+    if clip_length < 1 or clip_gap < 0:  # either would never advance past the first clip
+        raise DataError(f"clip_length must be at least 1 and clip_gap at least 0, got {clip_length} and {clip_gap}")
     bounds = []
     start = 0
     while start < length:
@@ -44,6 +47,8 @@ def clip_bounds(length: int, clip_length: int = 50, clip_gap: int = 10, min_leng
 
 def preprocess_episode(episode: Episode, image_size: int, frame_stride: int = 1) -> Episode:
     """Resize and temporally subsample one episode (stride 2 doubles the sampling interval)."""
+    if frame_stride < 1:  # 0 is no step; a negative stride would reverse time
+        raise DataError(f"frame_stride must be at least 1, got {frame_stride}")
     frames = episode.frames[::frame_stride]
     actions = episode.actions[::frame_stride]
     return Episode(

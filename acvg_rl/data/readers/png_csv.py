@@ -99,6 +99,8 @@ def check_normalizers(normalizers: Sequence[float] | None, dim: int, where: str)
 
 def first_non_finite(actions: np.ndarray) -> int | None:
     """Index of the first frame whose action has a NaN or infinity, or None."""
+    if actions.size == 0:  # no frames or no action values: nothing to find (the Episode refuses them)
+        return None
     bad = ~np.isfinite(actions).reshape(len(actions), -1).all(axis=1)
     return int(np.argmax(bad)) if bad.any() else None
 
