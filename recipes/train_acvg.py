@@ -31,6 +31,7 @@ from acvg_rl.reporting.recording import write_recording
 from acvg_rl.reporting.summary import format_summary
 from acvg_rl.training import distributed as D
 from acvg_rl.training.checkpoint import list_checkpoints, load_checkpoint_file
+from acvg_rl.training.config_check import ConfigError, validate_config
 from acvg_rl.training.setup import build_options, phase_steps, prepare_dataset, resolve_autocast, resolve_device
 from acvg_rl.training.trainer import Trainer, TrainerConfig, TrainingDiverged
 
@@ -39,11 +40,12 @@ from acvg_rl.training.trainer import Trainer, TrainerConfig, TrainingDiverged
 def main(cfg: DictConfig) -> None:
     try:
         train(cfg)
-    except DataError as e:  # bad input data: one line, no traceback
+    except (DataError, ConfigError) as e:  # bad input data or config: one line, no traceback
         raise SystemExit(f"error: {e}") from None
 
 
 def train(cfg: DictConfig) -> None:
+    validate_config(cfg)  # every key's type and range, before anything is built
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     if cfg.num_threads:
         torch.set_num_threads(int(cfg.num_threads))
