@@ -150,5 +150,5 @@ def test_the_recipe_exits_with_one_line_and_builds_nothing(tmp_path, override, e
     assert proc.returncode == 1
     assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and proc.stderr.startswith(expected), proc.stderr
     assert not (tmp_path / "datasets").exists()
-    run = tmp_path / "run"  # hydra itself makes run_dir/.hydra before the recipe runs; nothing else is there
-    assert not run.exists() or sorted(p.name for p in run.iterdir()) == [".hydra"]
+    run = tmp_path / "run"  # hydra itself writes .hydra/ and its log there first; nothing else
+    assert not run.exists() or {p.name for p in run.iterdir()} <= {".hydra", "train_acvg.log"}
