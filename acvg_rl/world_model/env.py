@@ -20,6 +20,7 @@ from torch import nn
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
+from acvg_rl.world_model.input_checks import check_action, check_context
 from acvg_rl.world_model.rollout import WorldModel
 
 #: RoAM's largest normalized action: Turtlebot3 Burger's 0.22 m/s over the 0.1 m/s normalizer.
@@ -41,6 +42,10 @@ class ImaginationEnv(ModelBasedEnvBase):
     Keys: observations "frame" x~_t (in [-1, 1]), "flow" o~_t, "held_action" a_{K-1}, "latent" chi~_t,
     "action_pred" a~_t (with an actor) and the recurrent ("generator", *) / ("actor", *) tensors
     (the latter two are also the state spec). Action "action"; "reward", "done", "terminated".
+
+    Inputs are checked (input_checks.py): a step's action must be float32 [*, m], finite and inside the
+    action spec (torchrl's planners project onto it); a reset context must be finite, of the model's
+    sizes, with frames in [-1, 1]. Anything else is an `ImaginationInputError` (a ValueError) of one line.
 
     For torchrl's planners (CEMPlanner, MPPIPlanner) build it with batch_size=[]: they size candidate
     actions from the action spec's shape, so the spec must carry no batch dims; a batched context still works.
@@ -77,8 +82,9 @@ class ImaginationEnv(ModelBasedEnvBase):
     def _make_specs(self, action_bound: float | Sequence[float]) -> None:
         m, dev = self.model.action_dim, self.device
         bound = torch.as_tensor(action_bound, dtype=torch.float32).expand(m)
-        if (bound <= 0).any():
-            raise ValueError(f"action_bound must be positive, got {action_bound}")
+        if not (torch.isfinite(bound).all() and (bound > 0).all()):
+            raise ValueError(f"action_bound must be positive and finite, got {action_bound}")
+        self._action_bound = bound.to(dev)
         c, s = self.model.image_channels, self.model.image_size
         obs = Composite(device=dev)
         for key, shape in _state_shapes(self.model).items():
@@ -98,6 +104,7 @@ class ImaginationEnv(ModelBasedEnvBase):
         if context is None:
             raise RuntimeError("ImaginationEnv needs a context to reset from: pass a tensordict with a 'context' "
                                "entry (batch [*, K], keys 'frame', 'flow', 'action') or call set_context(context)")
+        check_context(context, self.model.image_channels, self.model.image_size, self.model.action_dim)
         state = self.model.init_state(context.to(self.device))
         done = torch.zeros(*state.batch_size, 1, dtype=torch.bool, device=self.device)
         state.set("done", done)
@@ -105,6 +112,8 @@ class ImaginationEnv(ModelBasedEnvBase):
         return state
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        check_action(tensordict.get("action", None), tensordict.get("frame").shape[:-3], -self._action_bound,
+                     self._action_bound)
         nxt = self.world_model(tensordict.copy()).get("next").select(*self.model.state_keys)
         frame = nxt.get("frame")
         batch = frame.shape[:-3]
