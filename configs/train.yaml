@@ -46,13 +46,21 @@ checkpoint_every: 500 # steps
 keep_checkpoints: 3
 log_every: 20
 
+# The held-out evaluation at the end of a run (the same code as recipes/evaluate.py, configs/evaluate.yaml).
 eval:
   enabled: true
   split: test
   max_windows: null   # null: every window of the split
   batch_size: 16
-  action_noise: 0.0   # the paper's perturbation study uses 0.2
+  stride: 1           # test sampling interval, in frames of the built dataset
+  metrics: [psnr, ssim, lpips, vgg_cosine, fvd, action_error]
+  weights_dir: null   # LPIPS/VGG16/I3D weight files; null: $TORCH_HOME/hub/checkpoints. Missing: "not computed"
+  action_effect: true # also run action-conditioned models with a_(K-1) held and with the true future actions
+  interval: {factor: 2, horizon: 15}      # the paper's ablation: test interval x factor, K -> 15 (factor 0: off)
+  noise: {sigma: 0.2, seeds: [0, 1, 2]}   # the paper's ablation: N(0, sigma) on the action inputs (sigma 0: off)
   references: [copy_last, linear]
+  qualitative_steps: null   # predicted steps (1-based) shown in example.png; null: about 10 evenly spaced
+  progress: true
 
 record:
   enabled: true       # a rerun .rrd of predicted vs true clips and actions

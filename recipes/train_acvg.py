@@ -9,7 +9,6 @@ Any config value can be overridden (hydra syntax); see configs/train.yaml.
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import time
@@ -20,14 +19,13 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
-from acvg_rl.data.dataset import iter_windows, make_replay_buffer, read_metadata, sample_windows
+from acvg_rl.data.dataset import make_replay_buffer, read_metadata, sample_windows
 from acvg_rl.data.errors import DataError
-from acvg_rl.evaluation.evaluate import evaluate
 from acvg_rl.evaluation.loading import save_run_model
+from acvg_rl.evaluation.study import EvalOptions, run_study
 from acvg_rl.method.phases import phases_for
 from acvg_rl.models.registry import build_discriminator, build_world_model
-from acvg_rl.reporting.plots import plot_example, plot_metrics_per_frame
-from acvg_rl.reporting.recording import write_recording
+from acvg_rl.reporting.evaluation_report import write_evaluation
 from acvg_rl.reporting.summary import format_summary
 from acvg_rl.training import distributed as D
 from acvg_rl.training.checkpoint import list_checkpoints, load_checkpoint_file
@@ -115,25 +113,18 @@ def train(cfg: DictConfig) -> None:
     if dist.is_main:
         save_run_model(run_dir / "model.pt", world_model, cfg.model.name, image_size, action_dim, model_kwargs)
 
-    # 4. Held-out evaluation against the copy-last-frame and linear references; figures and a recording.
+    # 4. Held-out evaluation (acvg_rl.evaluation.study, shared with recipes/evaluate.py): the model and the
+    # copy-last / linear references, the action-effect measure, the two ablations, figures and a recording.
     if dist.is_main and cfg.eval.enabled:
-        mode = "closed_loop" if world_model.has_actor else "fixed"
-        models = {cfg.model.name: (world_model, mode)}
+        models = {cfg.model.name: world_model}
         for ref in cfg.eval.references:
-            models[ref] = (build_world_model(ref, image_size, action_dim).to(device), "fixed")
-        windows = iter_windows(dataset_dir, cfg.eval.split, window=cfg.context + cfg.test_horizon,
-                               batch_size=cfg.eval.batch_size, max_windows=cfg.eval.max_windows,
-                               action_noise=cfg.eval.action_noise, noise_seed=cfg.seed)
-        results, examples = evaluate(models, windows, cfg.context, device,
-                                     keep_examples=cfg.record.num_clips if cfg.record.enabled else 1)
-        report = {"model": cfg.model.name, "dataset": str(dataset_dir), "split": cfg.eval.split,
-                  "context": cfg.context, "horizon": cfg.test_horizon, "train_seconds": train_seconds,
-                  "steps": steps, "results": results}
-        (run_dir / "eval.json").write_text(json.dumps(report, indent=1))
-        plot_metrics_per_frame(results, run_dir / "metrics_per_frame.png")
-        plot_example(examples[0], list(models), run_dir / "example.png")
-        if cfg.record.enabled:
-            write_recording(run_dir / "run.rrd", examples, list(models))
+            models[ref] = build_world_model(ref, image_size, action_dim).to(device)
+        eval_options = EvalOptions.from_config(cfg.eval, cfg.context, cfg.test_horizon,
+                                          keep_examples=cfg.record.num_clips if cfg.record.enabled else 1)
+        report, examples = run_study(models, dataset_dir, eval_options, device)
+        report = {"model": cfg.model.name, "train_seconds": train_seconds, "steps": steps, **report}
+        write_evaluation(report, examples, run_dir, record=cfg.record.enabled,
+                         qualitative_steps=cfg.eval.qualitative_steps)
         print(format_summary(report, run_dir, trainer.history))
     D.shutdown(dist)
 

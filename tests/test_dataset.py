@@ -408,3 +408,17 @@ def test_sigkill_during_build_then_rebuild(tmp_path):
     build_quiet(_three(), out)
     _complete(out)
     assert not (tmp_path / ".ds.partial").exists()
+
+
+def test_iter_windows_stride_takes_every_other_frame_of_the_same_dataset(built):
+    # test clips: 50 frames and 40 frames; stride 2, 10 frames span 19 rows: starts 0, 19 (50) and 0, 19 (40)
+    windows = torch.cat(list(iter_windows(built, "test", window=10, batch_size=8, stride=2)))
+    assert windows.shape == torch.Size([4, 10])
+    assert [(int(w["episode"][0]), int(w["t"][0])) for w in windows] == [(3, 0), (3, 19), (4, 0), (4, 19)]
+    for w in windows:
+        assert (w["clip"] == w["clip"][0]).all() and (w["t"].diff() == 2).all()
+        assert torch.equal(w["flow"][1:], w["frame"][1:] - w["frame"][:-1]) and (w["flow"][0] == 0).all()
+    dense = next(iter_windows(built, "test", window=19, batch_size=1))[0]
+    assert torch.equal(windows[0]["frame"], dense["frame"][::2]) and torch.equal(windows[0]["action"], dense["action"][::2])
+    with pytest.raises(ValueError, match="stride"):
+        next(iter_windows(built, "test", window=10, stride=0))

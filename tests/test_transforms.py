@@ -9,7 +9,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from acvg_rl.data.dataset import BuildOptions, build_dataset, iter_windows, load_storage, make_replay_buffer, sample_windows
+from acvg_rl.data.dataset import BuildOptions, build_dataset, load_storage, make_replay_buffer, sample_windows
 from acvg_rl.data.episode import Episode
 from acvg_rl.data.transforms import ActionNoise, WindowToModelInputs, float_to_frames, flow_maps, frames_to_float
 
@@ -127,13 +127,3 @@ def test_replay_buffer_action_noise_does_not_touch_the_storage(small_dataset):
     noise = batch["action"] - clean
     assert noise.std().item() == pytest.approx(0.2, rel=0.1)
     assert torch.equal(load_storage(small_dataset, "train").get(slice(None))["action"], stored)
-
-
-def test_iter_windows_action_noise_reproducible(small_dataset):
-    clean = next(iter_windows(small_dataset, "test", window=25))
-    a = next(iter_windows(small_dataset, "test", window=25, action_noise=0.2, noise_seed=5))
-    b = next(iter_windows(small_dataset, "test", window=25, action_noise=0.2, noise_seed=5))
-    c = next(iter_windows(small_dataset, "test", window=25, action_noise=0.2, noise_seed=6))
-    assert torch.equal(a["action"], b["action"]) and not torch.equal(a["action"], c["action"])
-    assert torch.equal(a["frame"], clean["frame"])
-    assert not torch.equal(a["action"], clean["action"])

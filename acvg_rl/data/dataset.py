@@ -242,6 +242,22 @@ def sample_windows(buffer: TensorDictReplayBuffer) -> TensorDict:
     return buffer.sample().reshape(-1, slice_len)
 
 
+def window_starts(root: str | Path, split: str = "test", *, window: int = 25, stride: int = 1,
+                  max_windows: int | None = None) -> list[int]:
+    """Storage rows where the evaluation windows begin: each clip cut into consecutive, non-overlapping
+    spans of (window - 1) * stride + 1 rows."""
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
+    storage = load_storage(root, split)
+    clip = storage.get(slice(None)).get("clip").clone()  # a memory-mapped view: reads one column only
+    span = (window - 1) * stride + 1
+    starts = []
+    boundaries = torch.nonzero(torch.diff(clip, prepend=clip[:1] - 1)).flatten().tolist() + [len(clip)]
+    for begin, end in zip(boundaries[:-1], boundaries[1:]):
+        starts.extend(range(begin, end - span + 1, span))
+    return starts[:max_windows] if max_windows is not None else starts
+
+
 def iter_windows(
     root: str | Path,
     split: str = "test",
@@ -249,22 +265,19 @@ def iter_windows(
     window: int = 25,
     batch_size: int = 8,
     max_windows: int | None = None,
-    action_noise: float = 0.0,
-    noise_seed: int = 0,
+    stride: int = 1,
 ) -> Iterator[TensorDict]:
-    """Deterministic evaluation windows: each clip cut into consecutive, non-overlapping windows of
-    `window` frames, yielded as [B, window] batches of model inputs."""
+    """Deterministic evaluation windows of `window` frames, yielded as [B, window] batches of model inputs.
+
+    stride > 1 takes every stride-th frame of the built dataset: a test sampling interval `stride` times the
+    training one (the paper's doubled-interval study, stride=2), without rebuilding the dataset. Flows are
+    computed between the frames taken. Action noise for evaluation belongs to the models' inputs only, so it
+    is added by the evaluation (acvg_rl.evaluation.evaluate.collect), not here.
+    """
     storage = load_storage(root, split)
-    clip = storage.get(slice(None)).get("clip").clone()  # a memory-mapped view: reads one column only
-    starts = []
-    boundaries = torch.nonzero(torch.diff(clip, prepend=clip[:1] - 1)).flatten().tolist() + [len(clip)]
-    for begin, end in zip(boundaries[:-1], boundaries[1:]):
-        starts.extend(range(begin, end - window + 1, window))
-    if max_windows is not None:
-        starts = starts[:max_windows]
+    starts = window_starts(root, split, window=window, stride=stride, max_windows=max_windows)
     to_inputs = WindowToModelInputs(window)
-    noise = ActionNoise(action_noise, seed=noise_seed) if action_noise > 0 else None
+    offsets = torch.arange(window) * stride
     for i in range(0, len(starts), batch_size):
-        idx = torch.cat([torch.arange(s, s + window) for s in starts[i:i + batch_size]])
-        batch = to_inputs(storage.get(idx).clone()).reshape(-1, window)
-        yield noise(batch) if noise is not None else batch
+        idx = torch.cat([s + offsets for s in starts[i:i + batch_size]])
+        yield to_inputs(storage.get(idx).clone()).reshape(-1, window)

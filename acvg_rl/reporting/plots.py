@@ -1,4 +1,5 @@
-"""Figures a paper would show: metrics per predicted frame, and predicted vs true clips and actions."""
+"""Figures a paper would show: metrics per predicted frame with 95% bands (Fig. 3), the action effect,
+the ablations (Fig. 4), and a qualitative strip with forward velocities (Fig. 5)."""
 
 from __future__ import annotations
 
@@ -9,58 +10,121 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from acvg_rl.data.transforms import float_to_frames  # noqa: E402
+from acvg_rl.evaluation.metric_suite import FRAME_METRICS, LABELS  # noqa: E402
+
+PANEL_METRICS = tuple(FRAME_METRICS) + ("action_mse",)
 
 
-def plot_metrics_per_frame(results: dict[str, dict[str, Any]], path: str | Path) -> Path:
-    """PSNR and SSIM against the predicted frame index, one line per model (the paper's Fig. 3 layout)."""
-    keys = [k for k in ("psnr", "ssim") if all(f"{k}_per_step" in r for r in results.values())]
-    has_action = any("action_mse_per_step" in r for r in results.values())
-    fig, axes = plt.subplots(1, len(keys) + has_action, figsize=(4.2 * (len(keys) + has_action), 3.4))
-    for ax, key in zip(axes, keys):
-        for name, r in results.items():
-            steps = range(1, len(r[f"{key}_per_step"]) + 1)
-            ax.plot(steps, r[f"{key}_per_step"], marker=".", label=name)
-        ax.set_xlabel("predicted frame")
-        ax.set_ylabel(key.upper() + (" (dB)" if key == "psnr" else ""))
-        ax.grid(alpha=0.3)
-    if has_action:
-        ax = axes[-1]
-        for name, r in results.items():
-            if "action_mse_per_step" in r:
-                steps = range(1, len(r["action_mse_per_step"]) + 1)
-                ax.plot(steps, r["action_mse_per_step"], marker=".", label=f"{name} actor")
-                ax.plot(steps, r["held_action_mse_per_step"], ls="--", color="gray", label="held a_(K-1)")
-                ax.legend(fontsize=8)
-        ax.set_xlabel("predicted frame")
-        ax.set_ylabel("action squared error (normalized)")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+def _label(metric: str) -> str:
+    return LABELS["action_error"] if metric.endswith("action_mse") else LABELS.get(metric, metric)
+
+
+def _curve(ax, r: dict[str, Any], key: str, label: str, **style) -> None:
+    mean = np.asarray(r[f"{key}_per_step"], dtype=float)
+    steps = np.arange(1, len(mean) + 1)
+    line, = ax.plot(steps, mean, marker=".", label=label, **style)
+    ci = r.get(f"{key}_ci95_per_step")
+    if ci is not None:
+        ci = np.asarray(ci, dtype=float)
+        ax.fill_between(steps, ci[:, 0], ci[:, 1], color=line.get_color(), alpha=0.15, linewidth=0)
+
+
+def _panel(ax, results: dict[str, dict[str, Any]], metric: str) -> bool:
+    drawn = False
+    for name, r in results.items():
+        if f"{metric}_per_step" in r:
+            _curve(ax, r, metric, name)
+            drawn = True
+    if metric == "action_mse":
+        held = next((r for r in results.values() if "held_action_mse_per_step" in r), None)
+        if held is not None:
+            _curve(ax, held, "held_action_mse", "held a_(K-1)", ls="--", color="gray")
+    ax.set_xlabel("predicted frame")
+    ax.set_ylabel(_label(metric))
+    ax.grid(alpha=0.3)
+    if drawn:
+        ax.legend(fontsize=7)
+    return drawn
+
+
+def _save(fig, path: str | Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
 
 
-def plot_example(example: dict[str, torch.Tensor], model_names: list[str], path: str | Path, max_frames: int = 10) -> Path:
-    """A grid: the true future on top, each model's prediction below, every other frame up to `max_frames`."""
+def available_metrics(results: dict[str, dict[str, Any]]) -> list[str]:
+    return [m for m in PANEL_METRICS if any(f"{m}_per_step" in r for r in results.values())]
+
+
+def plot_metrics_per_frame(results: dict[str, dict[str, Any]], path: str | Path, title: str | None = None) -> Path:
+    """Every computed metric against the predicted frame, one panel each, a line (95% band) per model:
+    the paper's Fig. 3 (VGG16 cosine, LPIPS, PSNR, action error) plus SSIM."""
+    metrics = available_metrics(results)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
+    for ax, metric in zip(axes[0], metrics):
+        _panel(ax, results, metric)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return _save(fig, path)
+
+
+def plot_metric(results: dict[str, dict[str, Any]], metric: str, path: str | Path, title: str | None = None) -> Path:
+    """One metric against the predicted frame, a line (95% band) per model."""
+    fig, ax = plt.subplots(figsize=(4.8, 3.6))
+    _panel(ax, results, metric)
+    if title:
+        ax.set_title(title, fontsize=8)
+    return _save(fig, path)
+
+
+def plot_action_effect(effect: dict[str, dict[str, Any]], path: str | Path) -> Path:
+    """Per action-conditioned model (rows) and metric (columns): its own actions, the last action held and
+    the true future actions (the oracle), with the share of the oracle gap the actor wins in the title."""
+    rows = list(effect)
+    metrics = [m for m in FRAME_METRICS if m in effect[rows[0]]["metrics"]]
+    fig, axes = plt.subplots(len(rows), len(metrics), figsize=(4.2 * len(metrics), 3.2 * len(rows)), squeeze=False)
+    for i, name in enumerate(rows):
+        conds = effect[name]["conditions"]
+        for ax, metric in zip(axes[i], metrics):
+            _panel(ax, {f"{name} {variant}": r for variant, r in conds.items()}, metric)
+            share = effect[name]["metrics"][metric].get("share")
+            gap = effect[name]["metrics"][metric]["gap"]
+            title = f"{name}: oracle gap {gap:+.3g}"
+            if share is not None:
+                title += f", actor wins {100 * share:.0f}%" if np.isfinite(share) else ", actor share undefined"
+            ax.set_title(title, fontsize=8)
+    return _save(fig, path)
+
+
+def plot_qualitative(example: dict[str, torch.Tensor], rows: list[str], path: str | Path, steps: list[int] | None = None,
+                     velocity_dim: int = 0, max_columns: int = 10) -> Path:
+    """The paper's Fig. 5: ground truth and each model's predicted frames at chosen predicted steps
+    (1-based), with the true forward velocity under the truth and, under each model, the velocity it was
+    given or predicted (action dimension `velocity_dim`)."""
     truth = example["truth"]
-    steps = list(range(0, truth.shape[0], max(1, truth.shape[0] // max_frames)))[:max_frames]
-    rows = [("truth", truth)] + [(n, example[n]) for n in model_names if n in example]
-    fig, axes = plt.subplots(len(rows), len(steps), figsize=(1.2 * len(steps), 1.25 * len(rows)), squeeze=False)
-    for r, (name, frames) in enumerate(rows):
+    horizon, k = truth.shape[0], example["context"].shape[0]
+    if steps is None:
+        steps = list(range(1, horizon + 1, max(1, horizon // max_columns)))[:max_columns]
+    steps = [s for s in steps if 1 <= s <= horizon]
+    rows = [("ground truth", truth, example["action"][k:])] + \
+        [(n, example[n], example.get(f"{n}_action")) for n in rows if n in example]
+    fig, axes = plt.subplots(len(rows), len(steps), figsize=(1.25 * len(steps), 1.5 * len(rows)), squeeze=False)
+    for r, (name, frames, actions) in enumerate(rows):
         for c, t in enumerate(steps):
             ax = axes[r][c]
-            ax.imshow(float_to_frames(frames[t]).permute(1, 2, 0).numpy())
+            ax.imshow(float_to_frames(frames[t - 1]).permute(1, 2, 0).numpy())
             ax.set_xticks([])
             ax.set_yticks([])
+            if actions is not None:
+                ax.set_xlabel(f"v={float(actions[t - 1, velocity_dim]):.3f}", fontsize=6)
             if c == 0:
                 ax.set_ylabel(name, fontsize=7)
             if r == 0:
-                ax.set_title(f"t+{t + 1}", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+                ax.set_title(f"t=K+{t}", fontsize=7)
+    return _save(fig, path)

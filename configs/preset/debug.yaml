@@ -27,5 +27,7 @@ log_every: 1
 eval:
   max_windows: 4
   batch_size: 4
+  interval: {factor: 2, horizon: 4}
+  noise: {sigma: 0.2, seeds: [0, 1]}
 record:
   num_clips: 1
