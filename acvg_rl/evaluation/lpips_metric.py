@@ -37,12 +37,12 @@ class LPIPSMetric(nn.Module):
             # pnet_rand=True: lpips builds the trunk without asking torchvision to download weights.
             self.net = lpips.LPIPS(net="alex", version="0.1", pretrained=True, pnet_rand=True, verbose=False)
         if trunk is not None:
-            alexnet = torchvision.models.alexnet()
-            alexnet.load_state_dict(trunk)
+            features = torchvision.models.alexnet().features  # only the convolutional trunk is used
+            features.load_state_dict({k[len("features."):]: v for k, v in trunk.items() if k.startswith("features.")})
             for slice_ in (self.net.net.slice1, self.net.net.slice2, self.net.net.slice3, self.net.net.slice4,
                            self.net.net.slice5):
                 for index, layer in slice_.named_children():  # the slices hold alexnet.features[index]
-                    layer.load_state_dict(alexnet.features[int(index)].state_dict())
+                    layer.load_state_dict(features[int(index)].state_dict())
         self.eval().requires_grad_(False)
 
     @torch.no_grad()

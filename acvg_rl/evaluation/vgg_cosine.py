@@ -34,17 +34,18 @@ class VGGCosineSimilarity(nn.Module):
         super().__init__()
         self.random_backbone, self.eps = random_backbone, eps
         state = None if random_backbone else load_state_dict(VGG16_FILE, weights_dir)  # fails first if missing
-        vgg = torchvision.models.vgg16()
+        # VGG16's convolutional trunk only (configuration "D"); the classifier is never used
+        self.features = torchvision.models.vgg.make_layers(torchvision.models.vgg.cfgs["D"])
         if state is not None:
-            vgg.load_state_dict(state)
-        self.features = vgg.features
+            self.features.load_state_dict({k[len("features."):]: v for k, v in state.items() if k.startswith("features.")})
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
         self.eval().requires_grad_(False)
 
     def _layer_outputs(self, x: torch.Tensor) -> list[torch.Tensor]:
         outputs = []
-        for i, layer in enumerate(self.features):
+        last = max(i for i, layer in enumerate(self.features) if isinstance(layer, nn.ReLU))
+        for i, layer in enumerate(self.features[:last + 1]):  # the final max-pool is never needed (16px works)
             x = layer(x)
             if isinstance(layer, nn.ReLU) and isinstance(self.features[i - 1], nn.Conv2d):
                 outputs.append(x)
