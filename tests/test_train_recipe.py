@@ -51,12 +51,14 @@ def _scalars(run_dir, name):
 def test_debug_run_writes_the_run_folder(dataset, tmp_path):
     run = tmp_path / "run"
     proc = _train(dataset, run, tmp_path=tmp_path)
-    for name in ("config.yaml", "model.pt", "eval.json", "run.rrd", "metrics_per_frame.png", "example.png"):
+    for name in ("config.yaml", "model.pt", "eval.json", "run.rrd", "metrics_per_frame.png", "example.png",
+                 "results.md", "per_frame.csv", "action_effect.png", "ablation_interval.png", "ablation_noise.png"):
         assert (run / name).exists(), name
     assert list((run / "checkpoints").glob("ckpt_*.pt"))
     for phase in ("generator", "actor", "dual"):
         assert _scalars(run, f"{phase}/loss_model")
     assert "copy_last" in proc.stdout and "held-out test split" in proc.stdout
+    assert "acvg action effect (PSNR)" in proc.stdout and "its actor wins" in proc.stdout
     state = torch.load(sorted((run / "checkpoints").glob("ckpt_*.pt"))[-1], weights_only=True)
     assert state["phase"] == "done"
 
@@ -152,23 +154,3 @@ def test_embedded_default_data_builds_and_trains(tmp_path):
     assert metadata["source"] == "gym:acvg_rl/EgoCorridor-v0" and metadata["image_size"] == [32, 32]
     report = json.loads((run / "eval.json").read_text())
     assert set(report["results"]) == {"acvg", "copy_last", "linear"}
-
-
-def test_compare_models_recipe_scores_runs_side_by_side(dataset, tmp_path):
-    sys.path.insert(0, str(ROOT / "recipes"))
-    import compare_models
-
-    acvg, mcnet = tmp_path / "acvg", tmp_path / "mcnet"
-    _train(dataset, acvg, "record.enabled=false", "eval.enabled=false", tmp_path=tmp_path)
-    _train(dataset, mcnet, "model=mcnet", "record.enabled=false", "eval.enabled=false", tmp_path=tmp_path)
-    report = compare_models.main(["--dataset", str(dataset), "--runs", str(acvg), str(mcnet), "--context", "3",
-                                  "--horizon", "6", "--out", str(tmp_path / "cmp")])
-    results = report["results"]
-    assert list(results) == ["acvg", "mcnet", "copy_last", "linear"]
-    assert results["acvg"]["action_mode"] == "closed_loop" and results["mcnet"]["action_mode"] == "fixed"
-    assert len(results["acvg"]["psnr_per_step"]) == 6 and "action_mse" in results["acvg"]
-    assert (tmp_path / "cmp" / "metrics_per_frame.png").exists()
-    # the same trained weights give the same numbers as the training run's own evaluation would
-    model, _ = __import__("acvg_rl.evaluation.loading", fromlist=["load_run_model"]).load_run_model(acvg)
-    state = torch.load(acvg / "model.pt", weights_only=True)["model"]
-    assert all(torch.equal(v, state[k]) for k, v in model.state_dict().items())

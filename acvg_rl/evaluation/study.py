@@ -102,7 +102,7 @@ def run_study(models: dict[str, WorldModel], dataset: str | Path, options: EvalO
         }
     if options.interval_stride and options.interval_stride > 0:
         report["ablations"]["interval"] = _interval_ablation(models, dataset, options, suite, device)
-    if options.noise_sigma > 0 and options.noise_seeds:
+    if options.noise_sigma > 0 and options.noise_seeds and any(m.action_conditioned for m in models.values()):
         report["ablations"]["noise"] = _noise_ablation(models, dataset, options, suite, device)
     return report, main.examples
 

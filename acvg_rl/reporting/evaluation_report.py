@@ -47,6 +47,8 @@ def write_evaluation(report: dict[str, Any], examples: list[dict[str, torch.Tens
     if report.get("action_effect"):
         paths["action_effect"] = plot_action_effect(report["action_effect"], out / "action_effect.png")
     for ablation, block in report.get("ablations", {}).items():
+        if not available_metrics(block["results"]):
+            continue
         title = (f"test interval x{block['interval_factor']}, K={report['context']} -> T={block['horizon']}"
                  if ablation == "interval" else
                  f"N(0, {block['sigma']}) on the action inputs, mean and 95% interval over seeds {block['seeds']}")
@@ -87,8 +89,9 @@ def results_markdown(report: dict[str, Any], paths: dict[str, Path], extra: list
         else:
             lines += [f"## Ablation: N(0, {block['sigma']}) noise on the action inputs, seeds {block['seeds']}", "",
                       block["note"] + ".", ""]
-        lines += means_table(block["results"], block.get("metrics", {})) + ["", f"![]({rel[f'ablation_{ablation}']})",
-                                                                              ""]
+        lines += means_table(block["results"], block.get("metrics", {})) + [""]
+        if f"ablation_{ablation}" in rel:
+            lines += [f"![]({rel[f'ablation_{ablation}']})", ""]
     lines += ["## Figures and files", ""]
     lines += [f"- `{name}`" for name in sorted(set(rel.values()))]
     return "\n".join(lines) + "\n"
