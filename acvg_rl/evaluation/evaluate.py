@@ -114,7 +114,8 @@ def collect(
             if kept:
                 for i, ex in enumerate(batch_examples):
                     ex[cname] = pred["frame"][i].cpu()
-                    ex[f"{cname}_action"] = pred["action"][i].cpu()  # the actions paired with its frames
+                    if model.action_conditioned:  # the actions it was given or predicted (others ignore them)
+                        ex[f"{cname}_action"] = pred["action"][i].cpu()
         if kept:
             out.examples.extend(batch_examples)
     if out.num_windows == 0:
