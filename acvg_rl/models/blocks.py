@@ -147,7 +147,8 @@ class Decoder(nn.Module):
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int], out_channels: int = 3, kernel_size: int = 3,
-                 output_mode: str = "tanh", activation: str = "relu", norm: str = "none") -> None:
+                 output_mode: str = "tanh", activation: str = "relu", norm: str = "none",
+                 action_dim: int = 0) -> None:
         super().__init__()
         if output_mode not in OUTPUT_MODES:
             raise ValueError(f"output_mode must be one of {OUTPUT_MODES}, got {output_mode!r}")
@@ -160,17 +161,26 @@ class Decoder(nn.Module):
         self.refine = conv_act(c, widths[0], kernel_size, activation, norm)
         # The last layer sees the current frame: the official decoder concatenates x_t before the 1x1 conv.
         head_out = out_channels + (2 if output_mode == "warp" else 0)
-        self.head = nn.Conv2d(widths[0] + out_channels, head_out, 1)
+        self.head_out, self.action_dim = head_out, int(action_dim)
+        # With action_dim = m > 0 the head gives m + 1 maps per output channel, H_0 + sum_k a_k H_k: the
+        # change of the frame (or the displacement) is linear in the action by construction.
+        self.head = nn.Conv2d(widths[0] + out_channels, head_out * (1 + self.action_dim), 1)
         init_conv_(self)
         if output_mode in ("residual", "warp"):
             nn.init.zeros_(self.head.weight)
 
-    def forward(self, x: torch.Tensor, skips: Sequence[torch.Tensor], frame: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, skips: Sequence[torch.Tensor], frame: torch.Tensor,
+                action: torch.Tensor | None = None) -> torch.Tensor:
         for up, skip in zip(self.ups, reversed(skips)):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = up(x) + skip
         x = self.refine(x)
         out = self.head(torch.cat([x, frame], dim=1))
+        if self.action_dim:
+            b, _, h, w = out.shape
+            maps = out.reshape(b, 1 + self.action_dim, self.head_out, h, w)
+            coeff = torch.cat([torch.ones_like(action[:, :1]), action], dim=1).to(maps.dtype)
+            out = (maps * coeff[:, :, None, None, None]).sum(1)
         if self.output_mode == "residual":
             return (frame + out).clamp(-1.0, 1.0)
         if self.output_mode == "warp":

@@ -122,6 +122,9 @@ class Generator(FramePredictor):
         flow_scale: o_t (and o_t - o_{t-1}) is multiplied by this before the motion encoder (1 = official).
             Flow maps are small (|o_t| ~ 0.05 on average); scaling them gives the motion path an input on the
             scale of the content path's.
+        action_head: the decoder's last layer is H_0 + sum_k a_k H_k (a_t the action paired with x_t): the
+            predicted change (or displacement, in "warp" mode) is linear in the action by construction, as a
+            camera's image motion is in its velocity. Off in the official architecture.
     """
 
     def __init__(
@@ -142,6 +145,7 @@ class Generator(FramePredictor):
         activation: str = "relu",
         norm: str = "none",
         flow_scale: float = 1.0,
+        action_head: bool = False,
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -181,8 +185,10 @@ class Generator(FramePredictor):
             widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size,
             activation, norm)
         self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size, activation, norm)
+        if action_head and not self.action_conditioned:
+            raise ValueError("action_head needs an action-conditioned generator (action_path motion or content)")
         self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
-                               activation, norm)
+                               activation, norm, action_dim=action_dim if action_head else 0)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -230,4 +236,4 @@ class Generator(FramePredictor):
         content = self._join(content, action, "content", "bottleneck")
         latent = self.combination(torch.cat([content, *motion_out], dim=1))
         fused = self.fusion([content_skips, *motion_skips])
-        return self.decoder(latent, fused, frame), latent, new_state
+        return self.decoder(latent, fused, frame, action), latent, new_state

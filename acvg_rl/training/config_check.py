@@ -20,6 +20,7 @@ from omegaconf.errors import InterpolationResolutionError, MissingMandatoryValue
 from acvg_rl.data.dataset import IMAGE_SIZE_RANGE
 from acvg_rl.data.sources import FORMATS
 from acvg_rl.models.registry import ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE
+from acvg_rl.training.trainer import LR_SCHEDULES
 
 PHASES = ("generator", "actor", "dual")
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -95,6 +96,14 @@ def validate_config(cfg: DictConfig) -> None:
         "batch_size": _int(1),
         "optim.lr": _number(0, strict=True),
         "optim.grad_clip": _optional(_number(0, strict=True)),
+        "optim.schedule": _one_of(*LR_SCHEDULES),
+        "optim.warmup_steps": _int(0),
+        "teacher_forcing": ((lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1),
+                            "a probability in [0, 1]"),
+        "loss.reduction": _one_of("sum", "mean"),
+        "loss.margin_skips_generator": _BOOL,
+        "loss.separate_gradients": _BOOL,
+        "health_every": _int(0),
         "loss.p_l1": _number(0, strict=True),
         "loss.p_gdl": _number(0, strict=True),
         "loss.p_action": _number(0, strict=True),
@@ -112,7 +121,8 @@ def validate_config(cfg: DictConfig) -> None:
         "eval.split": _one_of("train", "test"),
         "eval.max_windows": _optional(_int(1)),
         "eval.batch_size": _int(1),
-        "eval.action_noise": _number(0, strict=False),
+        "eval.stride": _int(1),
+        "eval.action_effect": _BOOL,
         "eval.references": ((lambda v: isinstance(v, list) and all(r in PARAMETER_FREE for r in v)),
                             f"a list of {', '.join(PARAMETER_FREE)}"),
         "record.enabled": _BOOL,
