@@ -18,7 +18,7 @@ from acvg_rl.data.transforms import flow_maps
 from acvg_rl.method.objective import ACVGObjective
 from acvg_rl.method.phases import PHASES
 from acvg_rl.models.registry import build_world_model
-from acvg_rl.training.setup import cpu_has_amx
+from acvg_rl.training.setup import cpu_has_fast_bf16
 from tensordict import TensorDict
 
 
@@ -53,7 +53,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     fp32 = step_time(None, args)
     bf16 = step_time(torch.bfloat16, args)
-    print(f"CPU AMX: {cpu_has_amx()}, threads {args.threads}, {args.image_size}x{args.image_size}, batch {args.batch_size}")
+    print(f"CPU native bf16: {cpu_has_fast_bf16()}, threads {args.threads}, {args.image_size}x{args.image_size}, batch {args.batch_size}")
     print(f"float32 step {fp32 * 1e3:.0f} ms, bfloat16 autocast step {bf16 * 1e3:.0f} ms, "
           f"bf16/fp32 time ratio {bf16 / fp32:.2f}")
 

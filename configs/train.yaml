@@ -8,7 +8,8 @@ defaults:
 
 seed: 0
 device: auto          # auto (cuda if available) | cpu | cuda
-precision: auto       # auto: bf16 autocast on CUDA or AMX CPUs, fp32 elsewhere | fp32 | bf16
+precision: auto       # auto: bf16 autocast on CUDA and on CPUs with AVX512-BF16 or AMX, fp32 elsewhere | fp32 | bf16
+channels_last: true   # NHWC weights and activations (same results; faster convolutions at few channels)
 num_threads: null     # torch CPU threads (null: torch's default)
 run_dir: runs/${model.name}
 resume: auto          # auto: resume if run_dir holds a checkpoint | true: must resume | false: refuse a non-empty run_dir

@@ -78,6 +78,10 @@ def train(cfg: DictConfig) -> None:
         discriminator = build_discriminator(image_size, num_frames=window, **disc_kwargs).to(device)
     if cfg.init_checkpoint:
         world_model.load_state_dict(load_checkpoint_file(cfg.init_checkpoint)["model"])
+    if cfg.channels_last:  # NHWC: oneDNN's fast layout for few-channel convolutions (benchmarks/results.md)
+        world_model = world_model.to(memory_format=torch.channels_last)
+        if discriminator is not None:
+            discriminator = discriminator.to(memory_format=torch.channels_last)
     D.broadcast_parameters(world_model, dist)
     if discriminator is not None:
         D.broadcast_parameters(discriminator, dist)

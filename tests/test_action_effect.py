@@ -58,7 +58,7 @@ def trained(tmp_path_factory):
     gen = torch.Generator().manual_seed(0)
     config = TrainerConfig(phases=["generator"], steps={"generator": 300}, context=K, lr=2e-3, progress=False,
                            adversarial=False, checkpoint_every=10**6, log_every=10**6,
-                           teacher_forcing=float(PRESET.get("teacher_forcing", 0.0)),
+                           teacher_forcing=OmegaConf.to_container(PRESET).get("teacher_forcing", 0.0),
                            loss_reduction=PRESET.loss.get("reduction", "sum"),
                            grad_clip=PRESET.optim.get("grad_clip"), lr_schedule=PRESET.optim.get("schedule", "constant"),
                            warmup_steps=int(PRESET.optim.get("warmup_steps", 0)))
@@ -74,13 +74,14 @@ def test_predictions_move_with_the_action(trained):
     with torch.no_grad():
         go_right = trained.rollout(context, T, "given", future_actions=right[:, K:])["frame"]
         go_left = trained.rollout(context, T, "given", future_actions=-right[:, K:])["frame"]
-    last = context["frame"][:, -1]
-    # one step ahead: right pans show what was 2 px to the right, left pans what was 2 px to the left
-    assert (_shift(go_right[:, 0], last) > 0).float().mean() >= 0.9
-    assert (_shift(go_left[:, 0], last) < 0).float().mean() >= 0.9
+    # x~_K comes from the context (its a_{K-1} = +1); the first given action, a_K, drives x~_K -> x~_{K+1}.
+    torch.testing.assert_close(go_right[:, 0], go_left[:, 0])
+    # right pans show what was 2 px to the right of x~_K, left pans what was 2 px to the left
+    assert (_shift(go_right[:, 1], go_right[:, 0]) > 0).float().mean() >= 0.9
+    assert (_shift(go_left[:, 1], go_left[:, 0]) < 0).float().mean() >= 0.9
     # the two futures differ by far more than the prediction error of the right one
-    differ = (go_right - go_left).abs().mean()
-    error = (go_right - window[:, K:]["frame"]).abs().mean()
+    differ = (go_right[:, 1:] - go_left[:, 1:]).abs().mean()
+    error = (go_right[:, 1:] - window[:, K + 1:]["frame"]).abs().mean()
     assert differ > 2 * error
 
 

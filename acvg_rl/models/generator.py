@@ -124,7 +124,8 @@ class Generator(FramePredictor):
             scale of the content path's.
         action_head: the decoder's last layer is H_0 + sum_k a_k H_k (a_t the action paired with x_t): the
             predicted change (or displacement, in "warp" mode) is linear in the action by construction, as a
-            camera's image motion is in its velocity. Off in the official architecture.
+            camera's image motion is in its velocity. Off in the official architecture; ignored by generators
+            without an action input (action_path="none").
     """
 
     def __init__(
@@ -185,8 +186,8 @@ class Generator(FramePredictor):
             widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size,
             activation, norm)
         self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size, activation, norm)
-        if action_head and not self.action_conditioned:
-            raise ValueError("action_head needs an action-conditioned generator (action_path motion or content)")
+        # A preset shared by every model may ask for the head: generators without an action input have none.
+        action_head = bool(action_head) and self.action_conditioned
         self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
                                activation, norm, action_dim=action_dim if action_head else 0)
 

@@ -55,6 +55,14 @@ _BOOL = ((lambda v: isinstance(v, bool)), "true or false")
 _TEXT = ((lambda v: isinstance(v, str) and v.strip() != ""), "a non-empty text")
 
 
+def _probability_or_per_phase(v: Any) -> bool:
+    def prob(x: Any) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and 0 <= x <= 1
+    if isinstance(v, dict):
+        return all(k in PHASES and prob(x) for k, x in v.items())
+    return prob(v)
+
+
 def _lookup(cfg: dict, key: str) -> Any:
     node: Any = cfg
     for part in key.split("."):
@@ -87,6 +95,7 @@ def validate_config(cfg: DictConfig) -> None:
     rules: dict[str, tuple[Callable[[Any], bool], str]] = {
         "seed": _int(0),
         "precision": _one_of(*PRECISIONS),
+        "channels_last": _BOOL,
         "num_threads": _optional(_int(1)),
         "run_dir": _TEXT,
         "resume": _one_of("auto", True, False),
@@ -98,8 +107,8 @@ def validate_config(cfg: DictConfig) -> None:
         "optim.grad_clip": _optional(_number(0, strict=True)),
         "optim.schedule": _one_of(*LR_SCHEDULES),
         "optim.warmup_steps": _int(0),
-        "teacher_forcing": ((lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1),
-                            "a probability in [0, 1]"),
+        "teacher_forcing": (_probability_or_per_phase, "a probability in [0, 1], or one per phase "
+                                                       "({generator: p, actor: p, dual: p})"),
         "loss.reduction": _one_of("sum", "mean"),
         "loss.margin_skips_generator": _BOOL,
         "loss.separate_gradients": _BOOL,

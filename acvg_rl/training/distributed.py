@@ -50,14 +50,35 @@ def broadcast_buffers(module: nn.Module | None, info: DistInfo) -> None:
             dist.broadcast(tensor.data, src=0)
 
 
-def average_gradients(parameters: list[nn.Parameter], info: DistInfo) -> None:
-    """All-reduce and average the gradients, so every replica takes the same step."""
+#: Gradients are flattened into buckets of about this many bytes: one all_reduce per bucket instead of one per
+#: parameter (a generator has ~40 tensors; on GPUs each collective's latency, not its size, dominates).
+BUCKET_BYTES = 25 * 2**20
+
+
+def average_gradients(parameters: list[nn.Parameter], info: DistInfo, bucket_bytes: int = BUCKET_BYTES) -> None:
+    """All-reduce and average the gradients in flattened buckets, so every replica takes the same step.
+
+    Every rank must hold gradients for the same parameters (it does: the replicas run the same graph)."""
     if not info.enabled:
         return
-    for p in parameters:
-        if p.grad is not None:
-            dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
-            p.grad.div_(info.world_size)
+    grads = [p.grad for p in parameters if p.grad is not None]
+    buckets: list[list[torch.Tensor]] = []
+    size = 0
+    for g in grads:
+        if not buckets or size + g.numel() * g.element_size() > bucket_bytes or buckets[-1][0].dtype != g.dtype \
+                or buckets[-1][0].device != g.device:
+            buckets.append([])
+            size = 0
+        buckets[-1].append(g)
+        size += g.numel() * g.element_size()
+    for bucket in buckets:
+        flat = torch.cat([g.reshape(-1) for g in bucket])
+        dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+        flat.div_(info.world_size)
+        offset = 0
+        for g in bucket:
+            g.copy_(flat[offset:offset + g.numel()].view_as(g))
+            offset += g.numel()
 
 
 def average_scalars(values: dict[str, float], info: DistInfo) -> dict[str, float]:

@@ -27,19 +27,20 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def cpu_has_amx() -> bool:
-    """Whether this CPU has AMX tiles (bfloat16 matmuls and convolutions fast; without them, slow)."""
+def cpu_has_fast_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX): oneDNN then runs bf16 convolutions
+    and matmuls on fast kernels. Without either, bf16 is emulated and many times slower than float32."""
     try:
-        flags = Path("/proc/cpuinfo").read_text()
+        flags = Path("/proc/cpuinfo").read_text().split()
     except OSError:
         return False
-    return "amx_bf16" in flags
+    return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
 def resolve_autocast(precision: str, device: torch.device) -> torch.dtype | None:
-    """The autocast dtype: bf16 where it is fast (CUDA with bf16, AMX CPUs), else None (fp32).
+    """The autocast dtype: bf16 where it is fast (CUDA with bf16; CPUs with AVX512-BF16 or AMX), else None.
 
-    Measured in benchmarks/bench_precision.py: without AMX, CPU bf16 autocast is many times slower.
+    Measured in benchmarks/bench_precision.py (per op, fp32 vs bf16, with and without channels_last).
     """
     if precision == "fp32":
         return None
@@ -49,7 +50,7 @@ def resolve_autocast(precision: str, device: torch.device) -> torch.dtype | None
         raise ValueError(f"precision must be auto, fp32 or bf16, got {precision!r}")
     if device.type == "cuda":
         return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
-    return torch.bfloat16 if cpu_has_amx() else None
+    return torch.bfloat16 if cpu_has_fast_bf16() else None
 
 
 def build_options(data_cfg: Any, context: int, horizon: int, test_horizon: int) -> BuildOptions:

@@ -33,6 +33,13 @@ MODEL_TERMS = ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "lo
 LR_SCHEDULES = ("constant", "cosine")
 
 
+def phase_value(value: float | dict[str, float], phase: str) -> float:
+    """A setting given once or per phase name ({generator: 1.0, dual: 0.5}; a phase not named gets 0)."""
+    if isinstance(value, dict) or hasattr(value, "items"):
+        return float(value.get(phase, 0.0))
+    return float(value)
+
+
 def lr_factor(step: int, total: int, schedule: str = "constant", warmup: int = 0, min_ratio: float = 0.05) -> float:
     """The learning-rate multiplier at `step` (0-based) of a phase of `total` steps: a linear warm-up over
     `warmup` steps, then constant or a cosine decay to `min_ratio`. A pure function of the step, so a resumed
@@ -74,7 +81,8 @@ class TrainerConfig:
     margin: float = 0.3
     margin_skips_generator: bool = False  # official: a blocked adversarial term skips the whole model update
     loss_reduction: str = "sum"    # sum over the T steps (paper) | mean (official code)
-    teacher_forcing: float = 0.0   # probability a predicted step gets the true a_t while the generator trains
+    # probability that a predicted step gets the true a_t while the generator trains: one value, or per phase
+    teacher_forcing: float | dict[str, float] = 0.0
     separate_gradients: bool = False  # dual phase: frame losses -> generator only, action loss -> actor only
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
@@ -192,7 +200,7 @@ class Trainer:
                                               reduction=c.loss_reduction),
             action=ActionLoss(p=c.p_action, reduction=c.loss_reduction),
             adversarial=AdversarialLoss(self.discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
-            teacher_forcing=c.teacher_forcing, separate_gradients=c.separate_gradients,
+            teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,
         )
         for opt in self.optimizers.values():
             for group in opt.param_groups:

@@ -1,21 +1,36 @@
 # @package _global_
 # The default: 64x64 embedded data, a small ACVG, the whole job (build, 3 phases, evaluation) in about
-# 10 minutes on 2 CPU cores. The generator predicts x_t + F (output_mode=residual, the paper's eq. 3):
-# it starts as copy-last and only has to learn the change, which a few hundred CPU steps can; the actor
-# likewise predicts the change of the action.
+# 10 minutes on 2 CPU cores. Where it departs from the official architecture and objective, and why, is
+# measured in docs/experiments.md:
+# - the decoder warps x_t by a predicted displacement field (output_mode=warp) whose last layer is linear in
+#   the action (action_head): camera motion moves the image, and the action sets how; it starts as copy-last;
+# - LeakyReLU everywhere and a tanh ConvLSTM: the official ReLUs leave the motion path silent on flow maps
+#   that are mostly zero, and a ReLU cell state grows without bound;
+# - the generator is trained on the true future actions (teacher forcing) in phase 1, and on a mix of true
+#   and actor actions in phase 3, so that actions carry information while it learns;
+# - losses averaged over the horizon (the official code's means), gradients clipped, a cosine schedule;
+# - the actor predicts the change of the action: it starts by holding a_t.
 model:
   kwargs:
     widths: [8, 16, 32]
     convlstm_channels: 32
-    output_mode: residual
-    actor_residual: true      # the actor predicts the change of the action: it starts by holding a_t
+    convlstm_activation: tanh
+    activation: leaky_relu
+    output_mode: warp
+    action_head: true
+    actor_residual: true
 loss:
+  reduction: mean
   discriminator:
     widths: [8, 16, 16, 16]
     kernel_sizes: [3, 3, 3, 3]
+teacher_forcing: {generator: 1.0, dual: 0.5}
 batch_size: 8
 optim:
   lr: 1.0e-3
+  grad_clip: 1.0
+  schedule: cosine
+  warmup_steps: 20
 phases:
   generator: {iterations: 300, epochs: null}
   actor: {iterations: 100, epochs: null}

@@ -1,0 +1,166 @@
+"""One ACVG training step per phase: float32 vs channels_last vs bf16 autocast, and the machine's ceiling.
+
+    python benchmarks/bench_training_step.py [--models cpu official] [--sizes 64] [--phases generator dual]
+                                             [--repeats 5] [--threads 2] [--write]
+
+Each step is the trainer's: the phase's rollout over a [B, K+T] window (batch 8, K=5, T=10), its losses
+(with the discriminator's), backward and Adam steps. Variants, measured one after the other in this process:
+`fp32` (plain NCHW, the baseline every ratio is against), `fp32+cl` (channels_last), `bf16+cl` (bf16
+autocast, channels_last: what `precision=auto channels_last=true` runs on a CPU with AVX512-BF16 or AMX).
+The step's floating-point operations are counted with torch's FlopCounterMode; the ceiling is what this
+CPU sustains on a large 3x3 convolution (forward + backward) in each precision, measured in the same process.
+`--write` replaces the "Training step" section of benchmarks/results.md and writes results_training_step.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import platform
+import re
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torch.utils.flop_counter import FlopCounterMode
+
+from acvg_rl.data.transforms import flow_maps
+from acvg_rl.method.adversarial_loss import AdversarialLoss
+from acvg_rl.method.objective import ACVGObjective
+from acvg_rl.method.phases import PHASES, configure_trainable
+from acvg_rl.models.registry import build_discriminator, build_world_model
+from acvg_rl.training.setup import cpu_has_fast_bf16
+
+HERE = Path(__file__).resolve().parent
+CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
+K, T, BATCH = 5, 10, 8
+VARIANTS = {"fp32": (None, False), "fp32+cl": (None, True), "bf16+cl": (torch.bfloat16, True)}
+
+
+def model_kwargs(name: str) -> tuple[dict, dict]:
+    """(world-model kwargs, discriminator kwargs) of the cpu preset or the official architecture."""
+    if name == "cpu":
+        return (OmegaConf.to_container(CPU_PRESET.model.kwargs), OmegaConf.to_container(CPU_PRESET.loss.discriminator))
+    return {}, {}  # build_world_model's and build_discriminator's defaults are the official code's
+
+
+def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
+    torch.manual_seed(0)
+    wm_kwargs, d_kwargs = model_kwargs(model)
+    wm = build_world_model("acvg", size, 2, **wm_kwargs)
+    disc = build_discriminator(size, K + T, **d_kwargs)
+    if channels_last:
+        wm, disc = wm.to(memory_format=torch.channels_last), disc.to(memory_format=torch.channels_last)
+    params = configure_trainable(wm, PHASES[phase])
+    opts = [torch.optim.Adam(ps, 1e-4) for ps in params.values() if ps]
+    adversarial = AdversarialLoss(disc) if PHASES[phase].adversarial else None
+    if adversarial is not None:
+        opts.append(torch.optim.Adam(disc.parameters(), 1e-4))
+    objective = ACVGObjective(wm, PHASES[phase], K, adversarial=adversarial, teacher_forcing=0.5)
+    frame = torch.rand(BATCH, K + T, 3, size, size) * 2 - 1
+    batch = TensorDict(frame=frame, flow=flow_maps(frame), action=torch.rand(BATCH, K + T, 2), batch_size=[BATCH, K + T])
+
+    def step() -> None:
+        with torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext():
+            losses = objective(batch)
+        total = sum(v for k, v in losses.items() if k.startswith("loss_") and k not in
+                    ("loss_discriminator", "loss_d_real", "loss_d_fake"))
+        for opt in opts:
+            opt.zero_grad(set_to_none=True)
+        total.backward()
+        if "loss_discriminator" in losses:
+            disc.zero_grad(set_to_none=True)
+            losses["loss_discriminator"].backward()
+        for opt in opts:
+            opt.step()
+    return step
+
+
+def timed(fn, repeats: int) -> tuple[float, float]:
+    fn()  # warm-up (oneDNN primitive creation)
+    times = []
+    for _ in range(repeats):
+        tic = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - tic)
+    return statistics.median(times), (max(times) - min(times))
+
+
+def flops_of(fn) -> int:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def conv_ceiling(dtype, repeats: int) -> float:
+    """FLOP/s of a 3x3, 128 -> 128 channel convolution on [8, 128, 32, 32] (forward + backward, channels_last)."""
+    conv = torch.nn.Conv2d(128, 128, 3, padding=1).to(memory_format=torch.channels_last)
+    x = torch.randn(8, 128, 32, 32).to(memory_format=torch.channels_last).requires_grad_(True)
+
+    def run() -> None:
+        with torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext():
+            y = conv(x)
+        y.float().sum().backward()
+    return flops_of(run) / timed(run, repeats)[0]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--models", nargs="+", default=["cpu", "official"], choices=["cpu", "official"])
+    parser.add_argument("--sizes", nargs="+", type=int, default=[64])
+    parser.add_argument("--phases", nargs="+", default=["generator", "dual"], choices=list(PHASES))
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--write", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.set_flush_denormal(True)
+    bf16_ok = cpu_has_fast_bf16()
+    variants = {k: v for k, v in VARIANTS.items() if bf16_ok or v[0] is None}
+    ceiling = {"fp32": conv_ceiling(None, args.repeats)}
+    if bf16_ok:
+        ceiling["bf16"] = conv_ceiling(torch.bfloat16, args.repeats)
+    rows = []
+    for model in args.models:
+        for size in args.sizes:
+            for phase in args.phases:
+                flops = flops_of(make_step(model, size, phase, None, False))
+                base = None
+                for name, (dtype, cl) in variants.items():
+                    median, spread = timed(make_step(model, size, phase, dtype, cl), args.repeats)
+                    base = base or median
+                    peak = ceiling["bf16" if dtype is not None else "fp32"]
+                    rows.append(dict(model=model, size=size, phase=phase, variant=name, seconds=median,
+                                     spread=spread, clips_per_s=BATCH / median, speedup=base / median,
+                                     gflop=flops / 1e9, ceiling_fraction=flops / median / peak))
+                    print(f"{model:9s} {size:4d} {phase:9s} {name:8s} {median:7.3f} s (spread {spread:.3f}) "
+                          f"x{base / median:4.2f}  {flops / median / 1e9:6.1f} GFLOP/s", flush=True)
+    header = (f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, torch "
+              f"{torch.__version__}, native bf16: {bf16_ok}, flush-denormal on; batch {BATCH}, K={K}, T={T}; "
+              f"median of {args.repeats} steps after one warm-up (spread = max - min). Ceiling: 3x3 conv "
+              f"128->128 @32x32 fwd+bwd, fp32 {ceiling['fp32'] / 1e9:.1f} GFLOP/s"
+              + (f", bf16 {ceiling['bf16'] / 1e9:.1f} GFLOP/s" if bf16_ok else ""))
+    lines = ["## Training step (bench_training_step.py)", "", header, "",
+             "| model | size | phase | variant | s / step | spread | clips / s | speed-up vs fp32 | GFLOP / step | of ceiling |",
+             "|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {r['model']} | {r['size']} | {r['phase']} | {r['variant']} | {r['seconds']:.3f} | {r['spread']:.3f} | "
+              f"{r['clips_per_s']:.1f} | {r['speedup']:.2f}x | {r['gflop']:.2f} | {100 * r['ceiling_fraction']:.1f}% |"
+              for r in rows]
+    lines += ["", "Reproduce: `python benchmarks/bench_training_step.py --write`", ""]
+    print("\n".join(lines))
+    if args.write:
+        results = HERE / "results.md"
+        text = results.read_text() if results.exists() else "# Benchmark results\n"
+        section = "\n".join(lines)
+        pattern = re.compile(r"## Training step \(bench_training_step\.py\).*?(?=\n## |\Z)", re.S)
+        text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
+        results.write_text(text)
+        (HERE / "results_training_step.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

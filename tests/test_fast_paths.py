@@ -1,0 +1,61 @@
+"""Speed options change nothing beyond their precision: channels_last equals the plain layout in float32,
+and bf16 autocast stays within bf16 rounding of it."""
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from acvg_rl.data.transforms import flow_maps
+from acvg_rl.method.objective import ACVGObjective
+from acvg_rl.method.phases import PHASES, configure_trainable
+from acvg_rl.models.registry import build_world_model
+
+KW = dict(widths=(4, 8, 8), convlstm_channels=8, actor_conv_channels=4, actor_mlp_widths=(8, 8), actor_dropout=0.0,
+          output_mode="warp", action_head=True, activation="leaky_relu", convlstm_activation="tanh")
+
+
+def _window():
+    torch.manual_seed(3)
+    frames = torch.rand(2, 6, 3, 16, 16) * 2 - 1
+    return TensorDict(frame=frames, flow=flow_maps(frames), action=torch.rand(2, 6, 2), batch_size=[2, 6])
+
+
+def _loss_and_grads(model, window, autocast=None):
+    configure_trainable(model, PHASES["dual"])
+    model.zero_grad(set_to_none=True)
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast is not None):
+        losses = ACVGObjective(model, PHASES["dual"], 3)(window)
+    total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+    total.backward()
+    return total.detach(), {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+
+
+def _models():
+    torch.manual_seed(0)
+    plain = build_world_model("acvg", 16, 2, **KW)
+    with torch.no_grad():  # a trained-looking head, so the warp and the action head are exercised
+        plain.generator.decoder.head.weight.normal_(0, 0.1)
+    return plain, copy.deepcopy(plain).to(memory_format=torch.channels_last)
+
+
+def test_channels_last_equals_the_plain_layout_in_float32():
+    plain, nhwc = _models()
+    window = _window()
+    loss_a, grads_a = _loss_and_grads(plain, window)
+    loss_b, grads_b = _loss_and_grads(nhwc, window)
+    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
+    assert grads_a.keys() == grads_b.keys()
+    for name in grads_a:
+        torch.testing.assert_close(grads_b[name], grads_a[name], rtol=1e-4, atol=1e-6, msg=name)
+
+
+@pytest.mark.skipif(not torch.ops.mkldnn._is_mkldnn_bf16_supported(), reason="no bf16 kernels on this CPU")
+def test_bf16_autocast_loss_is_within_bf16_rounding():
+    plain, nhwc = _models()
+    window = _window()
+    loss_fp32, _ = _loss_and_grads(plain, window)
+    loss_bf16, grads = _loss_and_grads(nhwc, window, autocast=torch.bfloat16)
+    assert abs(loss_bf16.item() - loss_fp32.item()) < 0.02 * abs(loss_fp32.item())  # bf16: 8 mantissa bits
+    assert all(torch.isfinite(g).all() for g in grads.values())
