@@ -1,22 +1,28 @@
 """The embedded world: EgoCorridor, a first-person robot camera as a gymnasium env, its scripted
-controller and the episode recorder. Importing this package registers ``acvg_rl/EgoCorridor-v0``."""
+controller and the episode recorder. Importing this package registers ``acvg_rl/EgoCorridor-v0`` and the
+goal task ``acvg_rl/EgoCorridorGoal-v0`` (reach a goal shown as a picture; its step budget is the env's own)."""
 
 import gymnasium as gym
 
 from acvg_rl.envs.controller import ScriptedController
 from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID, MAX_ANGULAR_VELOCITY, MAX_LINEAR_VELOCITY, EgoCorridorEnv
 from acvg_rl.envs.floor_plan import FloorPlan
+from acvg_rl.envs.goal_task import EGO_CORRIDOR_GOAL_ID, EgoCorridorGoalEnv
 from acvg_rl.envs.recorder import record_default_dataset, record_episodes
 from acvg_rl.envs.renderer import Renderer, cast_rays
 
 if EGO_CORRIDOR_ID not in gym.registry:
     gym.register(id=EGO_CORRIDOR_ID, entry_point="acvg_rl.envs.ego_corridor:EgoCorridorEnv", max_episode_steps=1000)
+if EGO_CORRIDOR_GOAL_ID not in gym.registry:
+    gym.register(id=EGO_CORRIDOR_GOAL_ID, entry_point="acvg_rl.envs.goal_task:EgoCorridorGoalEnv")
 
 __all__ = [
+    "EGO_CORRIDOR_GOAL_ID",
     "EGO_CORRIDOR_ID",
     "MAX_ANGULAR_VELOCITY",
     "MAX_LINEAR_VELOCITY",
     "EgoCorridorEnv",
+    "EgoCorridorGoalEnv",
     "FloorPlan",
     "Renderer",
     "ScriptedController",
