@@ -1,0 +1,52 @@
+# python recipes/control.py runs=[runs/acvg,runs/acvg_fa] [key=value ...]
+# Model-predictive control on the real EgoCorridorGoal env: each run's world model (a folder of
+# recipes/train_acvg.py, or its model.pt) plans with every planner in `planners`, next to the references.
+runs: []              # run folders or model.pt files (MPC with each model)
+references: [copy_last, random, scripted]   # copy_last: MPC with a model that knows nothing
+planners: [cem]       # cem | mppi (torchrl's CEMPlanner / MPPIPlanner); every MPC row runs with each
+episodes: 20          # seeded episodes per controller, the same floor plans for all
+seed: 1000            # evaluation reset seeds: recorder.reset_seed(seed, "test", i), odd, never a training plan
+image_size: null      # null: the runs' (they must agree); 64 with references only
+out: runs/control     # the run folder: control.json, episodes.csv, control.md, control.rrd
+device: cpu           # cpu | cuda | auto
+num_threads: 1        # torch CPU threads (null: torch's default)
+progress: true
+
+task:                 # acvg_rl/EgoCorridorGoal-v0 kwargs (see its docstring)
+  goal_distance: 1.0  # metres along the corridor graph from the start to the goal
+  goal_radius: 0.3
+  spawn_offset: 0.6
+  heading_jitter: 0.5 # radians: the start heading's error, uniform in +-
+  max_steps: 80       # the step budget (dt = 0.1 s)
+  num_pedestrians: 3
+
+action_normalizers: null   # the models' action normalizers; null: the env's action-space high, as the embedded dataset
+
+mpc:
+  context: 5          # K real frames the model is warmed up on every real step (>= 2)
+  horizon: 3          # imagined steps per candidate
+  candidates: 8
+  top_k: 3
+  optim_steps: 2
+  temperature: 10.0   # mppi only: weights exp(temperature * return)
+  speed_weight: 0.5   # reward + speed_weight * v / v_max per imagined step (the planned action)
+  action_scale: [1.0, 0.35]   # the share of the real action range the planner searches, per dimension
+
+score:                # GoalViewScore (acvg_rl/control/goal_score.py): pictures only
+  clearance_weight: 1.0
+  goal_weight: 0.5
+  pool: 8
+  floor_rows: 0.25
+  floor_cols: 0.5
+
+record:
+  enabled: true       # control.rrd: one episode, real and imagined frames side by side
+  controller: null    # its label in the table; null: the first MPC row
+  episode: 0          # which episode (index into the seeds)
+
+hydra:
+  run:
+    dir: ${out}
+  output_subdir: .hydra
+  job:
+    chdir: false

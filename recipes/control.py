@@ -1,0 +1,222 @@
+"""Control on the real environment: model-predictive control with trained world models, measured.
+
+    python recipes/control.py runs=[runs/acvg,runs/acvg_fa]
+    python recipes/control.py runs=[runs/acvg] planners=[cem,mppi] episodes=50 out=runs/control_acvg
+    python recipes/control.py references=[copy_last,random,scripted]        # no trained model needed
+
+Every controller drives the same seeded episodes of acvg_rl/EgoCorridorGoal-v0 (a TorchRL GymEnv) on
+floor plans never used in training: MPC with each run's model and each planner (torchrl's CEMPlanner /
+MPPIPlanner inside an ImaginationEnv, re-planning every real step from the last K real frames, scored on
+the imagined frames), MPC with the copy-last model (it knows nothing), random actions and the scripted
+driver. Success, collisions and timeouts are the env's own terminations. Writes OUT/control.json,
+episodes.csv, control.md and control.rrd (one episode, real and imagined frames side by side). Every
+option is a hydra override; see configs/control.yaml.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from acvg_rl.control import (PLANNERS, REFERENCE_POLICIES, GoalViewScore, MPCController, RandomController,
+                             ScriptedReference, control_seeds, make_goal_env, run_episode, summarise)
+from acvg_rl.data.errors import DataError
+from acvg_rl.data.transforms import float_to_frames
+from acvg_rl.evaluation.loading import load_run_model
+from acvg_rl.models.registry import build_world_model
+from acvg_rl.training.setup import resolve_device
+
+
+@hydra.main(config_path="../configs", config_name="control", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    try:
+        return control(cfg)
+    except (DataError, FileNotFoundError, ValueError) as e:  # a user's path or value: one line, no traceback
+        raise SystemExit(f"error: {e}") from None
+
+
+def check_config(cfg: DictConfig) -> None:
+    """One-line errors for values the run cannot use, before anything is built."""
+    def bad(key: str, value: Any, expected: str) -> None:
+        raise ValueError(f"config {key}={value}: expected {expected}")
+
+    for key in ("episodes", "mpc.horizon", "mpc.candidates", "mpc.top_k", "mpc.optim_steps", "task.max_steps",
+                "score.pool"):
+        value = OmegaConf.select(cfg, key)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            bad(key, value, "an integer >= 1")
+    if not isinstance(cfg.mpc.context, int) or cfg.mpc.context < 2:
+        bad("mpc.context", cfg.mpc.context, "an integer >= 2 (K-1 frames warm the model up, the K-th is now)")
+    if cfg.mpc.top_k > cfg.mpc.candidates:
+        bad("mpc.top_k", cfg.mpc.top_k, f"at most mpc.candidates={cfg.mpc.candidates}")
+    for planner in cfg.planners:
+        if planner not in PLANNERS:
+            bad("planners", list(cfg.planners), f"a list of {', '.join(PLANNERS)}")
+    for ref in cfg.references:
+        if ref not in REFERENCE_POLICIES:
+            bad("references", list(cfg.references), f"a list of {', '.join(REFERENCE_POLICIES)}")
+    if not cfg.runs and not cfg.references:
+        bad("runs", [], "at least one run (or a reference in references=[...])")
+    if (cfg.runs or "copy_last" in cfg.references) and not cfg.planners:
+        bad("planners", [], f"at least one of {', '.join(PLANNERS)} for the MPC rows")
+
+
+def control(cfg: DictConfig) -> dict:
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    check_config(cfg)
+    if cfg.num_threads:
+        torch.set_num_threads(int(cfg.num_threads))
+    device = resolve_device(cfg.device)
+
+    models: dict[str, Any] = {}
+    for run in cfg.runs:
+        model, record = load_run_model(run, device)
+        label = record["model_name"] if record["model_name"] not in models else Path(run).resolve().name
+        if label in models:
+            raise SystemExit(f"error: two runs would both be called {label!r}; give them distinct folder names")
+        models[label] = model
+    sizes = {m.image_size for m in models.values()}
+    if len(sizes) > 1:
+        raise DataError(f"the runs were trained on different frame sizes {sorted(sizes)}; control needs one")
+    image_size = int(cfg.image_size or (sizes.pop() if sizes else 64))
+    if models and image_size != next(iter(models.values())).image_size:
+        raise DataError(f"image_size={image_size}, but the runs were trained on {sizes}px frames")
+    if "copy_last" in cfg.references:
+        models["copy_last"] = build_world_model("copy_last", image_size, 2).to(device)
+
+    env = make_goal_env(image_size, **OmegaConf.to_container(cfg.task))
+    gym_env = env._env  # the gymnasium env under the GymEnv: the scripted driver reads its camera rays
+    low, high = gym_env.action_space.low, gym_env.action_space.high
+    normalizers = list(cfg.action_normalizers) if cfg.action_normalizers else np.maximum(np.abs(low), np.abs(high))
+
+    controllers: dict[str, Any] = {}
+    for name, model in models.items():
+        for planner in cfg.planners:
+            score = GoalViewScore(**OmegaConf.to_container(cfg.score))
+            mpc = {k: v for k, v in OmegaConf.to_container(cfg.mpc).items()}
+            controllers[f"MPC {name} ({planner})"] = MPCController(
+                model, planner, low, high, normalizers, score=score, device=device, **mpc)
+    if "random" in cfg.references:
+        controllers["random"] = RandomController(low, high)
+    if "scripted" in cfg.references:
+        controllers["scripted"] = ScriptedReference(gym_env)
+
+    seeds = control_seeds(cfg.seed, cfg.episodes)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    record_label = _record_label(cfg, controllers)
+    summaries, rows = {}, []
+    for label, controller in controllers.items():
+        results = []
+        for i, seed in enumerate(tqdm(seeds, desc=label, disable=not cfg.progress, leave=False)):
+            recorder = None
+            if label == record_label and i == cfg.record.episode:
+                recorder = _EpisodeRecorder(out / "control.rrd", label, controller)
+            results.append(run_episode(env, controller, seed, on_step=recorder))
+            if recorder is not None:
+                recorder.close()
+        summaries[label] = summarise(results)
+        rows += [{"controller": label, **r.row()} for r in results]
+        s = summaries[label]
+        print(f"{label:28s} success {s['success_rate']:.2f}  collisions {s['collision_rate']:.2f}  "
+              f"steps {s['steps_mean']:.1f}  latency {s['latency_ms_mean']:.1f} ms/step")
+    env.close()
+
+    report = {"runs": [str(r) for r in cfg.runs], "seeds": seeds, "config": OmegaConf.to_container(cfg),
+              "controllers": summaries}
+    (out / "control.json").write_text(json.dumps(report, indent=1))
+    with open(out / "episodes.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "control.md").write_text("\n".join(format_table(report)) + "\n")
+    print("\n".join(["", *format_table(report), "",
+                     f"numbers {out / 'control.json'}, {out / 'episodes.csv'}"
+                     + (f" | recording: rerun {out / 'control.rrd'}" if record_label else "")]))
+    return report
+
+
+def format_table(report: dict) -> list[str]:
+    """The markdown table of control.md."""
+    cfg = report["config"]
+    lines = [f"{len(report['seeds'])} episodes of acvg_rl/EgoCorridorGoal-v0 per controller (reset seeds "
+             f"{report['seeds'][0]}..{report['seeds'][-1]}, odd: floor plans never used in training); "
+             f"budget {cfg['task']['max_steps']} steps; MPC: K={cfg['mpc']['context']}, horizon "
+             f"{cfg['mpc']['horizon']}, {cfg['mpc']['candidates']} candidates, top {cfg['mpc']['top_k']}, "
+             f"{cfg['mpc']['optim_steps']} iterations. Rates with 95% Wilson intervals.", "",
+             "| controller | success | collisions | timeouts | steps (mean) | steps to success | "
+             "latency ms/step (mean / p95) |",
+             "|---|---|---|---:|---:|---:|---:|"]
+    for label, s in report["controllers"].items():
+        lo, hi = s["success_ci95"]
+        clo, chi = s["collision_ci95"]
+        won = f"{s['steps_to_success_mean']:.1f}" if s["steps_to_success_mean"] is not None else "-"
+        lines.append(f"| {label} | {s['success_rate']:.2f} [{lo:.2f}, {hi:.2f}] | {s['collision_rate']:.2f} "
+                     f"[{clo:.2f}, {chi:.2f}] | {s['timeout_rate']:.2f} | {s['steps_mean']:.1f} | {won} | "
+                     f"{s['latency_ms_mean']:.1f} / {s['latency_ms_p95']:.1f} |")
+    return lines
+
+
+def _record_label(cfg: DictConfig, controllers: dict) -> str | None:
+    if not cfg.record.enabled:
+        return None
+    if not 0 <= cfg.record.episode < cfg.episodes:
+        raise ValueError(f"config record.episode={cfg.record.episode}: expected 0..{cfg.episodes - 1}")
+    if cfg.record.controller is not None:
+        if cfg.record.controller not in controllers:
+            raise ValueError(f"config record.controller={cfg.record.controller}: expected one of {list(controllers)}")
+        return cfg.record.controller
+    mpc = [k for k, c in controllers.items() if isinstance(c, MPCController)]
+    return mpc[0] if mpc else next(iter(controllers))
+
+
+class _EpisodeRecorder:
+    """A rerun recording of one episode: real frame, the goal view, the model's imagined next frame (under
+    the action taken) beside the real next frame, the actions and the env's reward."""
+
+    def __init__(self, path: Path, label: str, controller: Any) -> None:
+        import rerun as rr
+
+        self.rr, self.controller = rr, controller
+        self.rec = rr.RecordingStream("acvg_rl_control")
+        self.rec.save(str(path))
+        self.rec.log("label", rr.TextDocument(label), static=True)
+        if isinstance(controller, MPCController):
+            controller.imagine = True
+
+    def __call__(self, t: int, td, nxt) -> None:
+        rr = self.rr
+        self.rec.set_time("step", sequence=t)
+        if t == 0:
+            self.rec.log("goal", rr.Image(td.get("goal").numpy()), static=True)
+        self.rec.log("real/now", rr.Image(td.get("frame").numpy()))
+        real = nxt.get("frame").numpy()
+        self.rec.log("real/next", rr.Image(real))
+        imagined = getattr(self.controller, "imagined", None)
+        if imagined is not None:
+            img = float_to_frames(imagined.cpu()).permute(1, 2, 0).numpy()
+            self.rec.log("imagined/next", rr.Image(img))
+            self.rec.log("side_by_side", rr.Image(np.concatenate([real, img], axis=1)))  # real | imagined
+        for d, name in enumerate(("v", "w")):
+            self.rec.log(f"action/{name}", rr.Scalars(float(td.get("action")[d])))
+        self.rec.log("reward", rr.Scalars(float(nxt.get("reward"))))
+
+    def close(self) -> None:
+        if isinstance(self.controller, MPCController):
+            self.controller.imagine = False
+            self.controller.imagined = None
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+if __name__ == "__main__":
+    main()
