@@ -126,12 +126,12 @@ class MPCController:
 
     def _state(self) -> TensorDictBase:
         """The imagination state at x_t: warmed up on the K-1 frames before, then given the real x_t."""
-        m = self.normalizers.shape[0]
-        pad = self.k - len(self.frames)
-        frames = [self.frames[0]] * max(0, pad) + self.frames[-self.k:]
-        actions = [torch.zeros(m, device=self.device)] * max(0, pad) + self.actions[-(self.k - 1):]
-        actions = actions[-(self.k - 1):]
-        previous = self.frames[-self.k - 1] if len(self.frames) > self.k else frames[0]
+        m, k = self.normalizers.shape[0], self.k
+        t = len(self.frames) - 1  # x_t is the newest frame; a_s is the action taken at frame s
+        pad = max(0, k - 1 - t)
+        frames = [self.frames[0]] * pad + self.frames[max(0, t - k + 1):t + 1]  # x_{t-K+1} .. x_t
+        actions = [torch.zeros(m, device=self.device)] * pad + self.actions[max(0, t - k + 1):t]
+        previous = self.frames[t - k] if t >= k else frames[0]  # x_{t-K}, for the first flow
         stacked = torch.stack([previous, *frames])  # x_{t-K} .. x_t
         flows = stacked[1:] - stacked[:-1]
         context = TensorDict({"frame": stacked[1:-1], "flow": flows[:-1], "action": torch.stack(actions)},
