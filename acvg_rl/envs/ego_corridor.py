@@ -115,7 +115,9 @@ class EgoCorridorEnv(gym.Env):
     over `dt` seconds; walls (and pedestrians) block the robot, which slides along them. Observation: the
     RGB uint8 [H, W, 3] camera frame (`image_size`: an int or (H, W), at most 256). Reward: metres driven
     forward. Each reset draws a new floor plan (from the reset seed when given) unless `floor_plan` fixes
-    one. `info`: "pose" (x, y, theta), "plan_seed", "collided".
+    one. `info`: "pose" (x, y, theta), "plan_seed", "collided". No termination: for a task with one
+    (reach a goal shown as a picture, touching nothing, within a step budget) see `EgoCorridorGoalEnv`,
+    ``acvg_rl/EgoCorridorGoal-v0`` (acvg_rl/envs/goal_task.py).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
