@@ -48,6 +48,7 @@ phases:
   generator: {iterations: null, epochs: 1000}
   actor: {iterations: null, epochs: 500}
   dual: {iterations: null, epochs: 1000}
+  epoch_unit: windows # an epoch: windows = every training frame about once | clips = one window per clip (official)
   only: null          # run one phase alone (generator | actor | dual), e.g. starting from init_checkpoint
 init_checkpoint: null # a checkpoint (file) whose model weights initialize this run
 

@@ -89,7 +89,9 @@ def train(cfg: DictConfig) -> None:
 
     # 3. The three phases (one alone with phases.only), their lengths, and the loop.
     names = [cfg.phases.only] if cfg.phases.only else phases_for(world_model.has_actor)
-    steps = phase_steps(cfg.phases, names, metadata["splits"]["train"]["frames"], window, cfg.batch_size, dist.world_size)
+    train_split = metadata["splits"]["train"]
+    steps = phase_steps(cfg.phases, names, train_split["frames"], window, cfg.batch_size, dist.world_size,
+                        num_train_clips=train_split["clips"], epoch_unit=cfg.phases.epoch_unit)
     resolved = OmegaConf.to_yaml(cfg, resolve=True)
     config = TrainerConfig(
         phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, betas=tuple(cfg.optim.betas),

@@ -64,11 +64,13 @@ def test_evaluate_recipe_writes_the_evaluation_folder(runs):
     assert "How much the actions help" in markdown and "its actor wins" in proc.stdout
     assert "Ablation: test interval x2" in markdown and "Ablation: N(0, 0.2)" in markdown
 
-    # the same code as the train recipe's end-of-run evaluation: the same numbers on the same windows
+    # the same code as the train recipe's end-of-run evaluation: the same numbers on the same windows (to float32
+    # rounding: the trained model ran channels_last, the reloaded one runs the plain layout)
     trained = json.loads((tmp / "acvg" / "eval.json").read_text())
-    assert report["results"]["acvg"]["psnr_per_step"] == trained["results"]["acvg"]["psnr_per_step"]
-    assert report["action_effect"]["acvg"]["metrics"]["psnr"]["gap"] == \
-        trained["action_effect"]["acvg"]["metrics"]["psnr"]["gap"]
+    assert report["results"]["acvg"]["psnr_per_step"] == pytest.approx(trained["results"]["acvg"]["psnr_per_step"],
+                                                                       rel=1e-5, abs=1e-5)
+    assert report["action_effect"]["acvg"]["metrics"]["psnr"]["gap"] == pytest.approx(
+        trained["action_effect"]["acvg"]["metrics"]["psnr"]["gap"], rel=1e-4, abs=1e-5)
 
 
 def test_evaluate_recipe_errors_are_one_line(runs, tmp_path):

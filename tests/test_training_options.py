@@ -113,3 +113,16 @@ def test_margin_rule_skipping_the_generator_freezes_the_model(tmp_path, monkeypa
         trainer.train_step(objective, params)
         unchanged = all(torch.equal(before[k], v) for k, v in wm.generator.state_dict().items())
         assert unchanged == skip
+
+
+def test_phase_lengths_in_windows_or_in_clips_by_hand():
+    from omegaconf import OmegaConf
+
+    from acvg_rl.training.setup import phase_steps
+    phases = OmegaConf.create({"generator": {"iterations": None, "epochs": 2}, "actor": {"iterations": 7}})
+    # 16800 frames / 15-frame windows / batch 8 = 140 steps an epoch; 360 clips / 8 = 45 (the official epoch)
+    assert phase_steps(phases, ["generator", "actor"], 16800, 15, 8, 1) == {"generator": 280, "actor": 7}
+    assert phase_steps(phases, ["generator"], 16800, 15, 8, 1, num_train_clips=360, epoch_unit="clips") == {
+        "generator": 90}
+    with pytest.raises(ValueError, match="epoch_unit"):
+        phase_steps(phases, ["generator"], 16800, 15, 8, 1, epoch_unit="frames")

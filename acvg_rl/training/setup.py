@@ -80,12 +80,20 @@ def prepare_dataset(data_cfg: Any, options: BuildOptions, seed: int = 0, progres
     return root
 
 
+EPOCH_UNITS = ("windows", "clips")
+
+
 def phase_steps(phases_cfg: Any, names: list[str], num_train_frames: int, window: int, batch_size: int,
-                world_size: int) -> dict[str, int]:
-    """Iterations of each phase: `iterations`, or `epochs` passes over the training frames
-    (one epoch = num_train_frames / window windows, split over batch_size * world_size per step)."""
+                world_size: int, num_train_clips: int | None = None, epoch_unit: str = "windows") -> dict[str, int]:
+    """Iterations of each phase: `iterations`, or `epochs` passes over the training data, split over
+    batch_size * world_size per step. epoch_unit "windows": one epoch = num_train_frames / window windows
+    (every frame seen about once); "clips": one epoch = one window per clip (the official code's epoch,
+    about 3x shorter with 50-frame clips and 15-frame windows)."""
+    if epoch_unit not in EPOCH_UNITS:
+        raise ValueError(f"epoch_unit must be one of {EPOCH_UNITS}, got {epoch_unit!r}")
     steps = {}
-    per_epoch = max(1, math.ceil(num_train_frames / window / (batch_size * world_size)))
+    samples = num_train_frames / window if epoch_unit == "windows" else int(num_train_clips or 0)
+    per_epoch = max(1, math.ceil(samples / (batch_size * world_size)))
     for name in names:
         p = phases_cfg[name]
         if p.get("iterations") is not None:

@@ -1,5 +1,5 @@
 # @package _global_
-# Tiny, for tests: 32x32, a few hundred frames, a few steps per phase.
+# Tiny, for tests: 32x32, a few hundred frames, a few steps per phase; the cpu preset's choices otherwise.
 data:
   image_size: 32
   num_train_frames: 600
@@ -8,8 +8,14 @@ model:
   kwargs:
     widths: [8, 8, 16]
     convlstm_channels: 16
-    output_mode: residual
+    convlstm_activation: tanh
+    activation: leaky_relu
+    output_mode: warp
+    action_head: true
+    actor_residual: true
+teacher_forcing: {generator: 1.0, dual: 0.5}
 loss:
+  reduction: mean
   discriminator:
     widths: [4, 4, 4, 4]
 context: 3
@@ -18,12 +24,16 @@ test_horizon: 6
 batch_size: 2
 optim:
   lr: 1.0e-3
+  grad_clip: 1.0
+  schedule: cosine
+  warmup_steps: 2
 phases:
   generator: {iterations: 4, epochs: null}
   actor: {iterations: 3, epochs: null}
   dual: {iterations: 3, epochs: null}
 checkpoint_every: 2
 log_every: 1
+health_every: 2
 eval:
   max_windows: 4
   batch_size: 4

@@ -7,6 +7,8 @@ model:
   kwargs:
     widths: [32, 64, 128]
     convlstm_channels: 128
+loss:
+  reduction: mean     # the official code's means over batch, time and pixels
 context: 5
 horizon: 10
 test_horizon: 20
@@ -15,6 +17,7 @@ optim:
   lr: 1.0e-4
   betas: [0.5, 0.999]
 phases:
+  epoch_unit: clips   # the official code's epoch: one 15-frame window per 50-frame clip
   generator: {iterations: null, epochs: 1000}
   actor: {iterations: null, epochs: 500}
   dual: {iterations: null, epochs: 1000}
