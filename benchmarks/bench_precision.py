@@ -17,7 +17,7 @@ import torch
 from acvg_rl.data.transforms import flow_maps
 from acvg_rl.method.objective import ACVGObjective
 from acvg_rl.method.phases import PHASES
-from acvg_rl.models.registry import build_world_model
+from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import cpu_has_fast_bf16
 from tensordict import TensorDict
 

@@ -32,7 +32,8 @@ from acvg_rl.data.transforms import flow_maps
 from acvg_rl.method.adversarial_loss import AdversarialLoss
 from acvg_rl.method.objective import ACVGObjective
 from acvg_rl.method.phases import PHASES, configure_trainable
-from acvg_rl.models.registry import build_discriminator, build_world_model
+from acvg_rl.models.registry import build_discriminator
+from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import cpu_has_fast_bf16
 
 HERE = Path(__file__).resolve().parent

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from torch import nn
 
-from acvg_rl.models import MODEL_NAMES, build_discriminator, build_world_model
+from acvg_rl.models import MODEL_NAMES, build_discriminator
+from acvg_rl.world_model import build_world_model
 
 SIZES = (64, 128)
 CONTEXT, FUTURE = 5, 10  # the paper's K and T (the discriminator sees K + T frames)

@@ -32,7 +32,7 @@ from acvg_rl.control import (PLANNERS, REFERENCE_POLICIES, GoalViewScore, MPCCon
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.transforms import float_to_frames
 from acvg_rl.evaluation.loading import load_run_model
-from acvg_rl.models.registry import build_world_model
+from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import resolve_device
 
 

@@ -23,7 +23,7 @@ from acvg_rl.data.dataset import read_metadata
 from acvg_rl.data.errors import DataError
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.study import EvalOptions, run_study
-from acvg_rl.models.registry import build_world_model
+from acvg_rl.world_model import build_world_model
 from acvg_rl.reporting.evaluation_report import write_evaluation
 from acvg_rl.reporting.summary import format_results
 from acvg_rl.training.setup import resolve_device

@@ -23,7 +23,8 @@ from torchrl.modules.planners import CEMPlanner
 from acvg_rl.data.episode import ROAM_ACTION_NORMALIZERS
 from acvg_rl.data.transforms import flow_maps, frames_to_float
 from acvg_rl.evaluation.loading import model_from_record
-from acvg_rl.models import MODEL_NAMES, build_world_model
+from acvg_rl.models import MODEL_NAMES
+from acvg_rl.world_model import build_world_model
 from acvg_rl.world_model import ImaginationEnv
 
 

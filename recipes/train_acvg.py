@@ -24,7 +24,8 @@ from acvg_rl.data.errors import DataError
 from acvg_rl.evaluation.loading import save_run_model
 from acvg_rl.evaluation.study import EvalOptions, run_study
 from acvg_rl.method.phases import phases_for
-from acvg_rl.models.registry import build_discriminator, build_world_model
+from acvg_rl.models.registry import build_discriminator
+from acvg_rl.world_model import build_world_model
 from acvg_rl.reporting.evaluation_report import write_evaluation
 from acvg_rl.reporting.summary import format_summary
 from acvg_rl.training import distributed as D

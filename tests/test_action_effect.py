@@ -17,7 +17,7 @@ from tensordict import TensorDict
 
 from acvg_rl.data.transforms import flow_maps
 from acvg_rl.evaluation.health import network_health
-from acvg_rl.models.registry import build_world_model
+from acvg_rl.world_model import build_world_model
 from acvg_rl.training.trainer import Trainer, TrainerConfig
 
 PRESET = OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "preset" / "cpu.yaml")

@@ -7,7 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from acvg_rl.models import build_world_model
+from acvg_rl.world_model import build_world_model
 from acvg_rl.world_model import ImaginationEnv
 from acvg_rl.world_model.input_checks import ImaginationInputError
 

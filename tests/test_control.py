@@ -17,7 +17,7 @@ from acvg_rl.control import (GoalViewScore, MPCController, RandomController, Scr
 from acvg_rl.envs import EgoCorridorGoalEnv
 from acvg_rl.envs.recorder import reset_seed
 from acvg_rl.evaluation.loading import save_run_model
-from acvg_rl.models import build_world_model
+from acvg_rl.world_model import build_world_model
 
 ROOT = Path(__file__).resolve().parents[1]
 DEBUG_MODEL = {"widths": (8, 8, 16), "convlstm_channels": 16, "output_mode": "residual"}  # the debug preset's

@@ -10,8 +10,8 @@ from acvg_rl.evaluation.metric_suite import build_metrics
 from acvg_rl.evaluation.study import EvalOptions, run_study
 from acvg_rl.evaluation.summarise import action_effect
 from acvg_rl.data.dataset import iter_windows
-from acvg_rl.models.registry import build_world_model
-from acvg_rl.world_model.rollout import WorldModel
+from acvg_rl.world_model import build_world_model
+from acvg_rl.world_model.model import ACVGWorldModel
 from synthetic import build_panning_dataset
 
 
@@ -20,10 +20,10 @@ def dataset(tmp_path_factory):
     return build_panning_dataset(tmp_path_factory.mktemp("data") / "panning")
 
 
-class Spy(WorldModel):
+class Spy(ACVGWorldModel):
     """A world model that records the context actions and future actions it receives."""
 
-    def __init__(self, model: WorldModel) -> None:
+    def __init__(self, model: ACVGWorldModel) -> None:
         super().__init__(model.generator, model.actor)
         self.seen = []
 

@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from acvg_rl.data.transforms import flow_maps
 from acvg_rl.method.objective import ACVGObjective
 from acvg_rl.method.phases import PHASES, configure_trainable
-from acvg_rl.models.registry import build_world_model
+from acvg_rl.world_model import build_world_model
 
 KW = dict(widths=(4, 8, 8), convlstm_channels=8, actor_conv_channels=4, actor_mlp_widths=(8, 8), actor_dropout=0.0,
           output_mode="warp", action_head=True, activation="leaky_relu", convlstm_activation="tanh")

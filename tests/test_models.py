@@ -12,8 +12,8 @@ from acvg_rl.models import (
     ConvLSTM,
     Generator,
     build_discriminator,
-    build_world_model,
 )
+from acvg_rl.world_model import build_world_model
 
 TINY = {"widths": (4, 8, 16), "encoder_kernels": (3, 3, 3)}
 

@@ -1,10 +1,11 @@
-"""WorldModel.rollout: action modes, causality, action sensitivity, stepwise = batched, gradients."""
+"""ACVGWorldModel.rollout: action modes, causality, action sensitivity, stepwise = batched, gradients."""
 
 import pytest
 import torch
 from tensordict import TensorDict
 
-from acvg_rl.models import ACTION_CONDITIONED, MODEL_NAMES, build_world_model
+from acvg_rl.models import ACTION_CONDITIONED, MODEL_NAMES
+from acvg_rl.world_model import build_world_model
 
 TINY = {"widths": (4, 8, 16), "encoder_kernels": (3, 3, 3)}
 S, K, T = 32, 3, 4

@@ -1,4 +1,4 @@
-"""The imagination env: specs, equality with WorldModel.rollout, rewards, TorchRL policies and planners."""
+"""The imagination env: specs, equality with ACVGWorldModel.rollout, rewards, TorchRL policies and planners."""
 
 import importlib.util
 from pathlib import Path
@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import check_env_specs
 
-from acvg_rl.models import build_world_model
+from acvg_rl.world_model import build_world_model
 from acvg_rl.world_model import ImaginationEnv, imagined_actor_policy
 
 TINY = {"widths": (4, 8, 16), "encoder_kernels": (3, 3, 3)}

@@ -4,7 +4,8 @@ import torch
 from tensordict import TensorDict
 
 from acvg_rl.data.transforms import flow_maps
-from acvg_rl.models.registry import build_discriminator, build_world_model
+from acvg_rl.models.registry import build_discriminator
+from acvg_rl.world_model import build_world_model
 from acvg_rl.training.trainer import TrainerConfig
 
 TINY = dict(widths=[4, 8, 8], convlstm_channels=8, actor_conv_channels=4, actor_mlp_widths=[8, 8])

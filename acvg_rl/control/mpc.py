@@ -16,7 +16,7 @@ from torchrl.objectives.value import TDLambdaEstimator
 
 from acvg_rl.control.goal_score import GoalViewScore
 from acvg_rl.data.transforms import frames_to_float
-from acvg_rl.world_model import ImaginationEnv, WorldModel
+from acvg_rl.world_model import ACVGWorldModel, ImaginationEnv
 
 PLANNERS = ("cem", "mppi")
 
@@ -77,7 +77,7 @@ class MPCController:
     would mostly spin).
     """
 
-    def __init__(self, model: WorldModel, planner: str, action_low: Sequence[float], action_high: Sequence[float],
+    def __init__(self, model: ACVGWorldModel, planner: str, action_low: Sequence[float], action_high: Sequence[float],
                  action_normalizers: Sequence[float], score: GoalViewScore | None = None, context: int = 5,
                  horizon: int = 3, candidates: int = 8, top_k: int = 3, optim_steps: int = 2,
                  temperature: float = 10.0, speed_weight: float = 0.5,

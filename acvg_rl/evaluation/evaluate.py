@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 from acvg_rl.evaluation.action_error import action_squared_error, held_action
 from acvg_rl.evaluation.fvd import I3D_MIN_FRAMES, FrechetVideoDistance, frechet_distance
 from acvg_rl.evaluation.metric_suite import MetricSuite
-from acvg_rl.world_model.rollout import WorldModel
+from acvg_rl.world_model.model import ACVGWorldModel
 
 
 @dataclass(frozen=True)
@@ -44,14 +44,14 @@ class Collected:
     num_windows: int = 0
 
 
-def own_mode(model: WorldModel) -> str:
+def own_mode(model: ACVGWorldModel) -> str:
     """How a model runs by itself: closed loop with its actor, else the last observed action held."""
     return "closed_loop" if model.has_actor else "fixed"
 
 
 @torch.no_grad()
 def collect(
-    models: dict[str, WorldModel],
+    models: dict[str, ACVGWorldModel],
     conditions: dict[str, Condition],
     windows: Iterable[TensorDict],
     context: int,

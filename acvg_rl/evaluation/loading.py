@@ -6,11 +6,11 @@ from pathlib import Path
 
 import torch
 
-from acvg_rl.models.registry import build_world_model
-from acvg_rl.world_model.rollout import WorldModel
+from acvg_rl.world_model import build_world_model
+from acvg_rl.world_model.model import ACVGWorldModel
 
 
-def save_run_model(path: str | Path, model: WorldModel, name: str, image_size: int, action_dim: int,
+def save_run_model(path: str | Path, model: ACVGWorldModel, name: str, image_size: int, action_dim: int,
                    model_kwargs: dict) -> Path:
     """Write model.pt: everything `load_run_model` needs, tensors and plain values only."""
     record = {"model": model.state_dict(), "model_name": name, "image_size": image_size, "action_dim": action_dim,
@@ -19,14 +19,14 @@ def save_run_model(path: str | Path, model: WorldModel, name: str, image_size: i
     return Path(path)
 
 
-def model_from_record(record: dict, device: torch.device = torch.device("cpu")) -> WorldModel:
+def model_from_record(record: dict, device: torch.device = torch.device("cpu")) -> ACVGWorldModel:
     """The world model a loaded model.pt record describes, with its weights, in eval mode."""
     model = build_world_model(record["model_name"], record["image_size"], record["action_dim"], **record["model_kwargs"])
     model.load_state_dict(record["model"])
     return model.to(device).eval()
 
 
-def load_run_model(path: str | Path, device: torch.device = torch.device("cpu")) -> tuple[WorldModel, dict]:
+def load_run_model(path: str | Path, device: torch.device = torch.device("cpu")) -> tuple[ACVGWorldModel, dict]:
     """(world model with its trained weights, the saved record). `path` is a run folder or its model.pt;
     loaded with weights_only=True."""
     path = Path(path)

@@ -14,7 +14,7 @@ from acvg_rl.data.dataset import iter_windows, window_starts
 from acvg_rl.evaluation.evaluate import Collected, Condition, collect, own_mode
 from acvg_rl.evaluation.metric_suite import METRIC_NAMES, MetricSuite, build_metrics, fvd_too_short
 from acvg_rl.evaluation.summarise import action_effect, summarise_condition, summarise_over_seeds
-from acvg_rl.world_model.rollout import WorldModel
+from acvg_rl.world_model.model import ACVGWorldModel
 
 HELD, ORACLE = "held", "oracle"
 
@@ -64,7 +64,7 @@ def _windows(dataset: Path, options: EvalOptions, horizon: int, stride: int):
     return it, math.ceil(n / options.batch_size)
 
 
-def run_study(models: dict[str, WorldModel], dataset: str | Path, options: EvalOptions = EvalOptions(),
+def run_study(models: dict[str, ACVGWorldModel], dataset: str | Path, options: EvalOptions = EvalOptions(),
               device: torch.device = torch.device("cpu"),
               suite: MetricSuite | None = None) -> tuple[dict[str, Any], list[dict[str, torch.Tensor]]]:
     """Evaluate `models` (label -> world model) on the same windows of `dataset`.
@@ -107,7 +107,7 @@ def run_study(models: dict[str, WorldModel], dataset: str | Path, options: EvalO
     return report, main.examples
 
 
-def _own_conditions(models: dict[str, WorldModel], only_action_conditioned: bool = False) -> dict[str, Condition]:
+def _own_conditions(models: dict[str, ACVGWorldModel], only_action_conditioned: bool = False) -> dict[str, Condition]:
     return {condition_name(n): Condition(n, own_mode(m)) for n, m in models.items()
             if m.action_conditioned or not only_action_conditioned}
 

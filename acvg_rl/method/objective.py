@@ -19,7 +19,7 @@ class ACVGObjective(nn.Module):
     with the phase's action mode. In phases that train the generator, `teacher_forcing` is the probability
     that a predicted step is fed the true action a_t instead (1: teacher forcing; in between: scheduled
     sampling; 0: the paper's rule), drawn per window and step from torch's global RNG.
-    `separate_gradients` isolates the actor in the dual phase (WorldModel.rollout's isolate_actor): frame
+    `separate_gradients` isolates the actor in the dual phase (ACVGWorldModel.rollout's isolate_actor): frame
     losses train the generator, the action loss the actor, as the official code's two tapes. Returns a TensorDict of weighted loss_* terms, plus
     loss_discriminator / loss_d_real / loss_d_fake where the adversarial term is on.
     """

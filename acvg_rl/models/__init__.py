@@ -1,4 +1,5 @@
-"""Networks of ACVG and the compared models; `build_world_model(name)` builds any of them."""
+"""Networks of ACVG and the compared models; `build_networks(name)` builds any of them
+(`acvg_rl.world_model.build_world_model(name)` composes them into a world model)."""
 
 from acvg_rl.models.actor import Actor
 from acvg_rl.models.baselines import CopyLast, LinearExtrapolation
@@ -11,7 +12,7 @@ from acvg_rl.models.registry import (
     MODEL_NAMES,
     PARAMETER_FREE,
     build_discriminator,
-    build_world_model,
+    build_networks,
 )
 
 __all__ = [
@@ -31,5 +32,5 @@ __all__ = [
     "PARAMETER_FREE",
     "SkipFusion",
     "build_discriminator",
-    "build_world_model",
+    "build_networks",
 ]

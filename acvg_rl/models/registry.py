@@ -1,16 +1,17 @@
-"""Build any compared model (and the discriminator) by name."""
+"""Build the networks of any compared model (and the discriminator) by name.
+
+`acvg_rl.world_model.build_world_model` composes them into an `ACVGWorldModel`; this module knows only
+networks, so that models never import the world model built on them.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from acvg_rl.models.actor import Actor
 from acvg_rl.models.baselines import GENERATOR_VARIANTS, CopyLast, LinearExtrapolation
 from acvg_rl.models.discriminator import Discriminator
-from acvg_rl.models.generator import Generator
-
-if TYPE_CHECKING:
-    from acvg_rl.world_model.rollout import WorldModel
+from acvg_rl.models.generator import FramePredictor, Generator
 
 MODEL_NAMES: tuple[str, ...] = ("acvg", "acvg_fa", "acpnet", "vanet", "mcnet", "copy_last", "linear")
 #: Models whose predictions depend on the actions they are given.
@@ -25,8 +26,9 @@ ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels"
                 "actor_residual": "residual"}
 
 
-def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kwargs: Any) -> WorldModel:
-    """A `WorldModel` for one of MODEL_NAMES, defaults = the official ACVG code's.
+def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
+                   **kwargs: Any) -> tuple[FramePredictor, Actor | None]:
+    """(frame predictor, actor or None) of one of MODEL_NAMES, defaults = the official ACVG code's.
 
     Generator kwargs (ignored by copy_last / linear):
       widths=(32, 64, 128), encoder_kernels=(5, 5, 3), kernel_size=3 (ConvLSTM, combination, fusion,
@@ -40,8 +42,6 @@ def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kw
       actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change).
     Other: image_channels=3.
     """
-    from acvg_rl.world_model.rollout import WorldModel  # here: world_model imports models
-
     if name not in MODEL_NAMES:
         raise ValueError(f"unknown model {name!r}; choose one of {MODEL_NAMES}")
     unknown = set(kwargs) - set(GENERATOR_KWARGS) - set(ACTOR_KWARGS) - {"image_channels"}
@@ -50,9 +50,9 @@ def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kw
                         f"actor: {tuple(ACTOR_KWARGS)}, other: ('image_channels',)")
     image_channels = int(kwargs.get("image_channels", 3))
     if name == "copy_last":
-        return WorldModel(CopyLast(image_size, action_dim, image_channels))
+        return CopyLast(image_size, action_dim, image_channels), None
     if name == "linear":
-        return WorldModel(LinearExtrapolation(image_size, action_dim, image_channels))
+        return LinearExtrapolation(image_size, action_dim, image_channels), None
     gen_kwargs = {k: kwargs[k] for k in GENERATOR_KWARGS if k in kwargs}
     generator = Generator(image_size=image_size, action_dim=action_dim, image_channels=image_channels,
                           **GENERATOR_VARIANTS[name], **gen_kwargs)
@@ -60,7 +60,7 @@ def build_world_model(name: str, image_size: int = 64, action_dim: int = 2, **kw
     if name == "acvg":
         actor_kwargs = {ACTOR_KWARGS[k]: v for k, v in kwargs.items() if k in ACTOR_KWARGS}
         actor = Actor(action_dim=action_dim, latent_shape=generator.latent_shape, **actor_kwargs)
-    return WorldModel(generator, actor)
+    return generator, actor
 
 
 def build_discriminator(image_size: int = 64, num_frames: int = 15, **kwargs: Any) -> Discriminator:

@@ -4,7 +4,7 @@ Reset warms the model up over a context (a TensorDict of batch [*, K] with "fram
 e.g. a replay-buffer sample) given as the "context" entry of the reset tensordict or with
 `set_context`; the first observation is x~_K. Each step pairs the action a_t with the current frame
 x~_t and observes x~_{t+1} (so `env.rollout` with actions a_K.. equals
-`WorldModel.rollout(context, T, "given", a_K..)`). The whole recurrent state travels in the tensordict
+`ACVGWorldModel.rollout(context, T, "given", a_K..)`). The whole recurrent state travels in the tensordict
 (observation and state specs), so any batch works and planners can expand it over candidates.
 Imagination never terminates; the reward is `reward_fn(x~_{t+1})`, 0 by default.
 """
@@ -21,14 +21,14 @@ from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from acvg_rl.world_model.input_checks import check_action, check_context
-from acvg_rl.world_model.rollout import WorldModel
+from acvg_rl.world_model.model import ACVGWorldModel
 
 #: RoAM's largest normalized action: Turtlebot3 Burger's 0.22 m/s over the 0.1 m/s normalizer.
 ROAM_ACTION_BOUND = 2.2
 
 
 class ImaginationEnv(ModelBasedEnvBase):
-    """Imagined rollouts of a `WorldModel`.
+    """Imagined rollouts of a `ACVGWorldModel`.
 
     Args:
         world_model: the model to imagine with (its `step` runs each env step).
@@ -53,7 +53,7 @@ class ImaginationEnv(ModelBasedEnvBase):
 
     def __init__(
         self,
-        world_model: WorldModel,
+        world_model: ACVGWorldModel,
         context: TensorDictBase | None = None,
         *,
         batch_size: Sequence[int] | torch.Size | None = None,
@@ -138,7 +138,7 @@ class ImaginationEnv(ModelBasedEnvBase):
         """Deterministic given the context: nothing to seed."""
 
 
-def _state_shapes(model: WorldModel) -> dict:
+def _state_shapes(model: ACVGWorldModel) -> dict:
     """Per-sample shape of every state entry, without running the model (zero states on the meta device)."""
     c, s, m = model.image_channels, model.image_size, model.action_dim
     shapes = {"frame": (c, s, s), "flow": (c, s, s), "held_action": (m,)}
@@ -154,7 +154,7 @@ def _state_shapes(model: WorldModel) -> dict:
     return shapes
 
 
-def imagined_actor_policy(world_model: WorldModel) -> TensorDictModule:
+def imagined_actor_policy(world_model: ACVGWorldModel) -> TensorDictModule:
     """The model's own closed loop as a TorchRL policy: "action" = "action_pred" (a~_t), or "held_action"
     without an actor. `env.rollout(T - 1, policy)` then equals `world_model.rollout(context, T)`."""
     key = "action_pred" if world_model.has_actor else "held_action"

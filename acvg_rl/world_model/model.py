@@ -1,4 +1,4 @@
-"""The world model: a frame generator and an optional actor, rolled out over a context window.
+"""The ACVG world model: a frame generator and an optional actor, rolled out over a context window.
 
 Time indexing: the context holds x_0..x_{K-1}, o_0..o_{K-1} (o_0 = 0) and a_0..a_{K-1}.
 The generator steps t = 0..K-1 over the real (x_t, o_t, a_t) to warm up its ConvLSTM; its prediction at
@@ -19,29 +19,40 @@ a_t acts on the step x_t -> x_{t+1}, and o_0 = 0. The official code pairs o_{t+1
 so there an action acts one step later than here.
 
 Whatever the mode, the actor's LSTMCell reads the action actually paired with each frame.
-Everything is differentiable; no gradient is stopped anywhere.
+Everything is differentiable; no gradient is stopped anywhere (unless `isolate_actor`).
 """
 
 from __future__ import annotations
 
 import torch
 from tensordict import NestedKey, TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from acvg_rl.models.actor import Actor
 from acvg_rl.models.generator import FramePredictor
+from acvg_rl.world_model.step import WorldModelStep, state_keys
 
 ACTION_MODES = ("closed_loop", "fixed", "given")
 
 
-class WorldModel(nn.Module):
+class ACVGWorldModel(nn.Module):
     """generator (+ actor) with a batched `rollout` and an equivalent stepwise API (`init_state`, `step`).
 
     State tensordict (batch = the context's leading dims):
       "frame" x~_t, "flow" o~_t, "held_action" a_{K-1}, "latent" chi~_t (if the generator has one),
       "action_pred" a~_t (if there is an actor), ("generator", name) recurrent tensors,
       ("actor", "h"/"c") the actor's LSTMCell state.
+
+    Every step, in `rollout`, `step`, `init_state`'s last context step and `ImaginationEnv`, runs
+    `step_module()`: a `WorldModelStep` over the generator's and the actor's `td_module()`s.
+
+    Relation to TorchRL: this is not a `torchrl.modules.WorldModel` (encoder / dynamics / reward head on a
+    latent). Its `init_state` plays the encoder (it warms the recurrent state up over K observed frames),
+    `step_module()` the dynamics, a TensorDictModule writing ("next", *) like the transition model of a
+    `torchrl.modules.WorldModelWrapper`; there is no reward head: `ImaginationEnv` (a `ModelBasedEnvBase`
+    like `torchrl.envs.model_based.WorldModelEnv`) scores imagined frames with its `reward_fn` and builds its
+    specs from the model instead of a reference env. `rollout` is the training path: the same steps, batched
+    over a window, with the `fixed` / `given` action modes and teacher forcing.
     """
 
     def __init__(self, generator: FramePredictor, actor: Actor | None = None) -> None:
@@ -74,17 +85,14 @@ class WorldModel(nn.Module):
     @property
     def state_keys(self) -> list[NestedKey]:
         """Every key of the state tensordict."""
-        keys: list[NestedKey] = ["frame", "flow", "held_action"]
-        if self.generator.latent_shape is not None:
-            keys.append("latent")
-        if self.has_actor:
-            keys.append("action_pred")
-            keys += [("actor", n) for n in self.actor.state_names]
-        return keys + [("generator", n) for n in self.generator.state_names]
+        return state_keys(self.generator, self.actor)
 
     # ------------------------------------------------------------------ stepwise API
     def init_state(self, context: TensorDictBase, isolate_actor: bool = False) -> TensorDict:
-        """Warm up over a context of batch [*, K] and return the state at t = K (holding x~_K, a~_K)."""
+        """Warm up over a context of batch [*, K] and return the state at t = K (holding x~_K, a~_K).
+
+        Steps 0..K-2 only advance the recurrent states (`observe`: no prediction is needed); the last
+        context step is an ordinary `step_module` step from x_{K-1}, o_{K-1} with a_{K-1}."""
         frames, flows, actions, lead = self._check_context(context)
         b, k = frames.shape[:2]
         gen = self.generator.init_state(b, frames.device, frames.dtype)
@@ -93,37 +101,22 @@ class WorldModel(nn.Module):
             gen = self.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
             if act is not None:
                 act = self.actor.observe(actions[:, t], act)
-        x_next, latent, gen = self.generator.step(frames[:, -1], flows[:, -1], actions[:, -1], gen)
-        state = self._pack(x_next, x_next - frames[:, -1], latent, actions[:, -1], gen)
+        last = TensorDict({"frame": frames[:, -1], "flow": flows[:, -1], "held_action": actions[:, -1]}, batch_size=[b])
+        if gen:
+            last.set("generator", TensorDict(dict(zip(self.generator.state_names, gen)), batch_size=[b]))
         if act is not None:
-            a_next, act = self.actor.step(actions[:, -1], latent.detach() if isolate_actor else latent, act)
-            self._pack_actor(state, a_next, act)
+            last.set("actor", TensorDict(dict(zip(self.actor.state_names, act)), batch_size=[b]))
+        state, _ = self._advance(self.step_module(isolate_actor), last, actions[:, -1])
         return state.reshape(*lead)
 
     def step(self, state: TensorDictBase, action: torch.Tensor | None = None,
              isolate_actor: bool = False) -> tuple[TensorDict, TensorDict]:
         """Pair `action` (a_t; None = closed loop: "action_pred", or "held_action" without an actor) with
-        the state's frame x~_t and predict t+1. Any batch dims. -> (state at t+1, prediction at t+1).
-
-        isolate_actor: the generator sees a_t detached and the actor reads chi~_{t+1} detached, so frame
-        losses train only the generator and the action loss only the actor (the official separate tapes)."""
-        lead = state.batch_size
-        flat = state.reshape(-1)
+        the state's frame x~_t and predict t+1 through `step_module`. Any batch dims.
+        -> (state at t+1, prediction at t+1). isolate_actor: see `WorldModelStep`."""
         if action is None:
-            action = flat.get("action_pred") if self.has_actor else flat.get("held_action")
-        else:
-            action = action.reshape(-1, action.shape[-1])
-        frame = flat.get("frame")
-        gen = tuple(flat.get(("generator", n)) for n in self.generator.state_names)
-        x_next, latent, gen = self.generator.step(frame, flat.get("flow"), action.detach() if isolate_actor else action,
-                                                  gen)
-        new = self._pack(x_next, x_next - frame, latent, flat.get("held_action"), gen)
-        if self.has_actor:
-            act = tuple(flat.get(("actor", n)) for n in self.actor.state_names)
-            a_next, act = self.actor.step(action, latent.detach() if isolate_actor else latent, act)
-            self._pack_actor(new, a_next, act)
-        new = new.reshape(*lead)
-        return new, new.select(*self._prediction_keys())
+            action = state.get("action_pred") if self.has_actor else state.get("held_action")
+        return self._advance(self.step_module(isolate_actor), state, action)
 
     # ------------------------------------------------------------------ batched rollout
     def rollout(
@@ -157,6 +150,7 @@ class WorldModel(nn.Module):
             raise ValueError(f"teacher_mask must be [{', '.join(map(str, lead))}, {horizon}], "
                              f"got {list(teacher_mask.shape)}")
         closed = action_mode == "closed_loop" and self.has_actor
+        step = self.step_module(isolate_actor)
         keys = self._prediction_keys()
         outputs, actions = [state.select(*keys)], []
         for i in range(horizon):
@@ -168,7 +162,7 @@ class WorldModel(nn.Module):
                     action = torch.where(teacher_mask[..., i, None], future_actions[..., i, :], action)
             actions.append(action)
             if i < horizon - 1:
-                state, prediction = self.step(state, action, isolate_actor)
+                state, prediction = self._advance(step, state, action)
                 outputs.append(prediction)
         out = torch.stack(outputs, dim=len(lead))
         out.set("action", torch.stack(actions, dim=len(lead)))
@@ -180,11 +174,19 @@ class WorldModel(nn.Module):
         """Same as `rollout` (so wrappers that call the module, e.g. DDP, run the rollout)."""
         return self.rollout(context, horizon, action_mode, future_actions, teacher_mask, isolate_actor)
 
-    def step_module(self) -> "WorldModelStep":
+    def step_module(self, isolate_actor: bool = False) -> WorldModelStep:
         """This model's one-step transition as a TensorDictModule (what the imagination env runs)."""
-        return WorldModelStep(self)
+        # Built per call (cheap next to one step) and never registered as a submodule: it wraps the same
+        # generator and actor objects, which must not appear twice in state_dict().
+        return WorldModelStep(self.generator, self.actor, isolate_actor=isolate_actor)
 
     # ------------------------------------------------------------------ helpers
+    def _advance(self, step: WorldModelStep, state: TensorDictBase, action: torch.Tensor) -> tuple[TensorDict, TensorDict]:
+        td = state.copy()
+        td.set("action", action)
+        new = step(td).get("next").select(*self.state_keys)
+        return new, new.select(*self._prediction_keys())
+
     def _prediction_keys(self) -> list[str]:
         keys = ["frame", "flow"]
         if self.generator.latent_shape is not None:
@@ -192,18 +194,6 @@ class WorldModel(nn.Module):
         if self.has_actor:
             keys.append("action_pred")
         return keys
-
-    def _pack(self, frame, flow, latent, held_action, gen) -> TensorDict:
-        state = TensorDict({"frame": frame, "flow": flow, "held_action": held_action}, batch_size=frame.shape[:1])
-        if latent is not None:
-            state.set("latent", latent)
-        if gen:
-            state.set("generator", TensorDict(dict(zip(self.generator.state_names, gen)), batch_size=frame.shape[:1]))
-        return state
-
-    def _pack_actor(self, state: TensorDict, action_pred: torch.Tensor, act) -> None:
-        state.set("action_pred", action_pred)
-        state.set("actor", TensorDict(dict(zip(self.actor.state_names, act)), batch_size=state.batch_size))
 
     def _check_context(self, context: TensorDictBase):
         if context.batch_dims < 1:
@@ -233,21 +223,3 @@ class WorldModel(nn.Module):
                              f"got {list(future_actions.shape)}")
         return future_actions
 
-
-class WorldModelStep(TensorDictModuleBase):
-    """TensorDictModule of one transition: ["action", *state_keys] -> [("next", k) for k in state_keys].
-
-    Reads the state at the root (as an env does) and writes the next state under "next".
-    """
-
-    def __init__(self, world_model: WorldModel) -> None:
-        super().__init__()
-        self.world_model = world_model
-        self.in_keys = ["action", *world_model.state_keys]
-        self.out_keys = [("next", *((k,) if isinstance(k, str) else k)) for k in world_model.state_keys]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state = tensordict.select(*self.world_model.state_keys)
-        new_state, _ = self.world_model.step(state, tensordict.get("action"))
-        tensordict.update(TensorDict({"next": new_state}, batch_size=tensordict.batch_size))
-        return tensordict
