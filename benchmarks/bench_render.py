@@ -22,7 +22,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from acvg_rl.envs import EgoCorridorEnv, ScriptedController, record_default_dataset  # noqa: E402
+from acvg_rl.data.recorder import record_default_dataset  # noqa: E402
+from acvg_rl.envs import EgoCorridorEnv, ScriptedController  # noqa: E402
 
 SECTION = "## Rendering (bench_render.py)"
 RESULTS = Path(__file__).with_name("results.md")

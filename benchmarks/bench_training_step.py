@@ -68,14 +68,12 @@ def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
     def step() -> None:
         with torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext():
             losses = objective(batch)
-        total = sum(v for k, v in losses.items() if k.startswith("loss_") and k not in
-                    ("loss_discriminator", "loss_d_real", "loss_d_fake"))
+        total = sum(v for k, v in losses.items() if k.startswith("loss_"))
         for opt in opts:
             opt.zero_grad(set_to_none=True)
         total.backward()
-        if "loss_discriminator" in losses:
-            disc.zero_grad(set_to_none=True)
-            losses["loss_discriminator"].backward()
+        if "discriminator_loss" in losses:
+            losses["discriminator_loss"].backward()
         for opt in opts:
             opt.step()
     return step

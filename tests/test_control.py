@@ -15,7 +15,7 @@ import torch
 from acvg_rl.control import (GoalViewScore, MPCController, RandomController, ScriptedReference, control_seeds,
                              make_goal_env, run_episode, summarise)
 from acvg_rl.envs import EgoCorridorGoalEnv
-from acvg_rl.envs.recorder import reset_seed
+from acvg_rl.data.recorder import reset_seed
 from acvg_rl.evaluation.loading import save_run_model
 from acvg_rl.world_model import build_world_model
 

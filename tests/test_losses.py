@@ -101,8 +101,82 @@ def test_adversarial_loss_values_and_gradient_paths():
     ln2 = torch.log(torch.tensor(2.0)).item()
     # logits 0 everywhere: every BCE is ln 2.
     assert out["loss_adversarial"].item() == pytest.approx(1e-4 * ln2)
-    assert out["loss_discriminator"].item() == pytest.approx(2 * ln2)
-    # the discriminator's loss does not reach the generator's prediction
-    out["loss_discriminator"].backward()
+    assert out["discriminator_loss"].item() == pytest.approx(2 * ln2)
+    assert out["discriminator_loss_real"].item() == pytest.approx(ln2)
+    assert out["discriminator_loss_fake"].item() == pytest.approx(ln2)
+    # the discriminator's entries are not loss_* terms: the natural sum is the generator's adversarial term
+    assert [k for k in out.keys() if k.startswith("loss_")] == ["loss_adversarial"]
+    # the discriminator's loss does not reach the generator's prediction...
+    out["discriminator_loss"].backward()
     assert pred.grad is None
     assert disc.bias.grad is not None
+    # ...and the generator's term does not reach the discriminator's weights
+    disc.bias.grad = None
+    out["loss_adversarial"].backward()
+    assert pred.grad is not None and disc.bias.grad is None
+
+
+class _MeanDiscriminator(torch.nn.Module):
+    """A discriminator with a weight that depends on its input: logit = w * mean(clip) + b."""
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.tensor(0.5))
+        self.b = torch.nn.Parameter(torch.tensor(0.1))
+
+    def forward(self, clip):
+        return self.w * clip.flatten(1).mean(-1) + self.b
+
+
+def _objective_setup():
+    from acvg_rl.method.objective import ACVGObjective
+    from acvg_rl.method.phases import PHASES
+    from acvg_rl.world_model import build_world_model
+
+    torch.manual_seed(0)
+    wm = build_world_model("acvg", image_size=16, widths=(4, 4, 4), encoder_kernels=(3, 3, 3), convlstm_channels=4,
+                           actor_conv_channels=2, actor_mlp_widths=(4,), actor_dropout=0.0)
+    frames = torch.rand(2, 5, 3, 16, 16) * 2 - 1
+    flow = torch.cat([torch.zeros_like(frames[:, :1]), frames[:, 1:] - frames[:, :-1]], 1)
+    window = TensorDict(frame=frames, flow=flow, action=torch.rand(2, 5, 2), batch_size=[2, 5])
+    disc = _MeanDiscriminator()
+    objective = ACVGObjective(wm, PHASES["dual"], 2, adversarial=AdversarialLoss(disc))
+    return wm, disc, window, objective
+
+
+def test_objective_is_a_torchrl_loss_module_with_settable_keys():
+    from torchrl.objectives import LossModule
+
+    wm, _, window, objective = _objective_setup()
+    assert isinstance(objective, LossModule)
+    assert objective.in_keys == ["frame", "flow", "action"]
+    losses = objective(window)
+    assert list(losses.keys()) == objective.out_keys == [
+        "loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_action", "loss_adversarial",
+        "discriminator_loss", "discriminator_loss_real", "discriminator_loss_fake"]
+    # The same window under other names, read through set_keys: the same losses, bit for bit.
+    renamed = TensorDict({"pixels": window["frame"], ("obs", "flow"): window["flow"], "act": window["action"]},
+                         batch_size=window.batch_size)
+    objective.set_keys(frame="pixels", flow=("obs", "flow"), action="act")
+    assert objective.in_keys == ["pixels", ("obs", "flow"), "act"]
+    again = objective(renamed)
+    for key in losses.keys():
+        torch.testing.assert_close(again[key], losses[key], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="not an accepted tensordict key"):
+        objective.set_keys(observation="pixels")
+
+
+def test_objective_natural_sum_trains_the_model_and_discriminator_loss_the_discriminator():
+    wm, disc, window, objective = _objective_setup()
+    losses = objective(window)
+    total = sum(v for k, v in losses.items() if k.startswith("loss_"))
+    expected = sum(losses[k] for k in ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_action",
+                                       "loss_adversarial"))
+    assert total.item() == expected.item()
+    total.backward(retain_graph=True)
+    assert all(p.grad is None for p in disc.parameters())  # no gradient of the model's sum in the discriminator
+    assert wm.generator.decoder.head.weight.grad.abs().sum() > 0
+    wm.zero_grad(set_to_none=True)
+    losses["discriminator_loss"].backward()
+    assert all(p.grad is None for p in wm.parameters())  # nor of the discriminator's loss in the model
+    assert disc.w.grad is not None and disc.b.grad is not None

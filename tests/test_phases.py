@@ -95,7 +95,7 @@ def test_phase_losses_have_the_paper_terms(phase):
     wm = tiny_world_model()
     losses = ACVGObjective(wm, PHASES[phase], 2, adversarial=AdversarialLoss(tiny_discriminator()))(batch_sampler()())
     expected = {"loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_adversarial",
-                "loss_discriminator", "loss_d_real", "loss_d_fake"}
+                "discriminator_loss", "discriminator_loss_real", "discriminator_loss_fake"}
     if phase == "dual":
         expected.add("loss_action")
     assert set(losses.keys()) == expected

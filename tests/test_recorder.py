@@ -6,8 +6,8 @@ import pytest
 
 from acvg_rl.data.episode import Episode
 from acvg_rl.data.errors import DataError
-from acvg_rl.envs import EgoCorridorEnv, record_default_dataset, record_episodes  # registers the env
-from acvg_rl.envs.recorder import reset_seed
+from acvg_rl.data.recorder import record_default_dataset, record_episodes, reset_seed
+from acvg_rl.envs import EgoCorridorEnv  # registers the env
 
 
 class _TinyImageEnv(gym.Env):

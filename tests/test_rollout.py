@@ -189,3 +189,28 @@ def test_rollout_errors(models):
         wm.rollout(ctx.exclude("flow"), 2)
     with pytest.raises(ValueError, match="context 'frame'"):
         build_world_model("acvg", image_size=64, **TINY).rollout(ctx, 2)
+
+
+@pytest.mark.parametrize("name", ["acvg", "vanet", "copy_last"])
+def test_every_step_runs_the_step_module(models, name):
+    """rollout, step and the env all step through WorldModelStep, i.e. the networks' TensorDictModules:
+    the generator's (and actor's) forward, which only their td_module() calls, runs once per step."""
+    from acvg_rl.world_model import ImaginationEnv, WorldModelStep
+
+    wm, ctx = models[name], make_context()
+    calls = {"generator": 0, "actor": 0}
+    hooks = [getattr(wm, n).register_forward_hook(lambda *_, n=n: calls.__setitem__(n, calls[n] + 1))
+             for n in calls if getattr(wm, n) is not None]
+    try:
+        wm.rollout(ctx, T)  # the last context step, then T - 1 predicted ones
+        assert calls == {"generator": T, "actor": T if wm.has_actor else 0}
+        env = ImaginationEnv(wm, ctx)
+        assert isinstance(env.world_model, WorldModelStep)
+        calls.update(generator=0, actor=0)
+        with torch.no_grad():
+            env.rollout(T - 1)  # reset (the last context step) + T - 1 steps
+        assert calls == {"generator": T, "actor": T if wm.has_actor else 0}
+    finally:
+        for h in hooks:
+            h.remove()
+    assert not any(k.startswith("_") or "step" in k for k in wm.state_dict())  # registered once only

@@ -16,8 +16,8 @@ from torchrl.data import Categorical, Unbounded
 from torchrl.envs import GymEnv
 from torchrl.envs.libs.gym import default_info_dict_reader
 
+from acvg_rl.data.recorder import reset_seed
 from acvg_rl.envs import EGO_CORRIDOR_GOAL_ID
-from acvg_rl.envs.recorder import reset_seed
 
 
 class Controller(Protocol):
@@ -49,7 +49,7 @@ class EpisodeResult:
 def control_seeds(seed: int, episodes: int) -> list[int]:
     """Reset seeds of the evaluation episodes: odd numbers (the recorder's test seeds of data seed `seed`),
     and every training episode of any dataset the recorder builds has an even reset seed
-    (`acvg_rl.envs.recorder.reset_seed`), so these floor plans are never seen in training."""
+    (`acvg_rl.data.recorder.reset_seed`), so these floor plans are never seen in training."""
     return [reset_seed(seed, "test", i) for i in range(int(episodes))]
 
 

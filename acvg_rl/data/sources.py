@@ -28,7 +28,7 @@ def iter_episodes(
     """
     if fmt == "gym":
         from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID
-        from acvg_rl.envs.recorder import record_default_dataset
+        from acvg_rl.data.recorder import record_default_dataset
 
         if path == EGO_CORRIDOR_ID:  # the embedded world, the default data source
             return record_default_dataset(num_train_frames=num_train_frames, num_test_frames=num_test_frames,
@@ -47,7 +47,7 @@ def iter_episodes(
 def _record_gym(env_id: str, num_train: int, num_test: int, length: int, seed: int) -> Iterator[Episode]:
     import gymnasium as gym
 
-    from acvg_rl.envs.recorder import record_frames
+    from acvg_rl.data.recorder import record_frames
 
     try:
         for split, frames in (("train", num_train), ("test", num_test)):  # reset seeds never shared by splits

@@ -1,6 +1,7 @@
-"""The embedded world: EgoCorridor, a first-person robot camera as a gymnasium env, its scripted
-controller and the episode recorder. Importing this package registers ``acvg_rl/EgoCorridor-v0`` and the
-goal task ``acvg_rl/EgoCorridorGoal-v0`` (reach a goal shown as a picture; its step budget is the env's own)."""
+"""The embedded world: EgoCorridor, a first-person robot camera as a gymnasium env, and its scripted
+controller. Importing this package registers ``acvg_rl/EgoCorridor-v0`` and the goal task
+``acvg_rl/EgoCorridorGoal-v0`` (reach a goal shown as a picture; its step budget is the env's own).
+It knows nothing of episodes or datasets: `acvg_rl.data.recorder` turns its runs into data."""
 
 import gymnasium as gym
 
@@ -8,7 +9,6 @@ from acvg_rl.envs.controller import ScriptedController
 from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID, MAX_ANGULAR_VELOCITY, MAX_LINEAR_VELOCITY, EgoCorridorEnv
 from acvg_rl.envs.floor_plan import FloorPlan
 from acvg_rl.envs.goal_task import EGO_CORRIDOR_GOAL_ID, EgoCorridorGoalEnv
-from acvg_rl.envs.recorder import record_default_dataset, record_episodes
 from acvg_rl.envs.renderer import Renderer, cast_rays
 
 if EGO_CORRIDOR_ID not in gym.registry:
@@ -27,6 +27,4 @@ __all__ = [
     "Renderer",
     "ScriptedController",
     "cast_rays",
-    "record_default_dataset",
-    "record_episodes",
 ]

@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import nn
+from torch.func import functional_call
 from torchrl.objectives import LossModule
 
 
@@ -25,13 +26,21 @@ def margin_rule(loss_real: float, loss_fake: float, margin: float = 0.3) -> tupl
     return update_d, update_g
 
 
+#: The discriminator's entries of the output: not "loss_*", so that a TorchRL-style sum of the loss_* terms
+#: is the generator's objective; "discriminator_loss" is what the discriminator's optimizer steps on.
+DISCRIMINATOR_KEYS = ("discriminator_loss", "discriminator_loss_real", "discriminator_loss_fake")
+
+
 class AdversarialLoss(LossModule):
     """GAN losses over whole clips: the discriminator sees the K context frames followed by T frames,
     real or predicted.
 
     Returns loss_adversarial (the generator's term, `weight` * BCE(D(fake), real), 1e-4 as in the official
-    code), loss_discriminator (BCE(D(real), 1) + BCE(D(fake.detach()), 0)), and the two halves of the
-    latter, loss_d_real and loss_d_fake, undifferentiated inputs of `margin_rule`.
+    code), discriminator_loss (BCE(D(real), 1) + BCE(D(fake.detach()), 0)), and the two halves of the
+    latter, discriminator_loss_real and discriminator_loss_fake, undifferentiated inputs of `margin_rule`.
+    loss_adversarial reaches the generator only (it runs the discriminator on detached weights) and
+    discriminator_loss the discriminator only: `sum(loss_*)` trains the generator, discriminator_loss the
+    discriminator, with no gradient of one in the other's weights.
     """
 
     @dataclass
@@ -65,14 +74,16 @@ class AdversarialLoss(LossModule):
         logits_fake_d = self.discriminator(fake.detach())
         loss_d_real = F.binary_cross_entropy_with_logits(logits_real, torch.ones_like(logits_real))
         loss_d_fake = F.binary_cross_entropy_with_logits(logits_fake_d, torch.zeros_like(logits_fake_d))
-        # The generator's term goes through a discriminator whose weights it must not move: its gradients
-        # reach only the generator because the discriminator's optimizer is stepped on loss_discriminator.
-        logits_fake_g = self.discriminator(fake)
+        # The generator's term goes through the discriminator with its weights detached: the same numbers,
+        # but no gradient in the discriminator's weights (buffers, e.g. BatchNorm statistics, are the module's).
+        frozen = {name: p.detach() for name, p in self.discriminator.named_parameters()}
+        logits_fake_g = functional_call(self.discriminator, frozen, (fake,))
         loss_g = F.binary_cross_entropy_with_logits(logits_fake_g, torch.ones_like(logits_fake_g))
+        real_key, fake_key = DISCRIMINATOR_KEYS[1:]
         return TensorDict(
-            loss_adversarial=self.weight * loss_g,
-            loss_discriminator=loss_d_real + loss_d_fake,
-            loss_d_real=loss_d_real.detach(),
-            loss_d_fake=loss_d_fake.detach(),
+            {"loss_adversarial": self.weight * loss_g,
+             "discriminator_loss": loss_d_real + loss_d_fake,
+             real_key: loss_d_real.detach(),
+             fake_key: loss_d_fake.detach()},
             batch_size=[],
         )

@@ -2,27 +2,57 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import NestedKey, TensorDict, TensorDictBase
 from torch import nn
+from torchrl.objectives import LossModule
 
 from acvg_rl.method.action_loss import ActionLoss
-from acvg_rl.method.adversarial_loss import AdversarialLoss
+from acvg_rl.method.adversarial_loss import DISCRIMINATOR_KEYS, AdversarialLoss
 from acvg_rl.method.phases import Phase
 from acvg_rl.method.reconstruction_loss import ReconstructionLoss
 
 
-class ACVGObjective(nn.Module):
+class ACVGObjective(LossModule):
     """beta * (L_rec_x + L_rec_o + L_adv) + gamma * L_rec_a on a [B, K+T] window (eq. loss_ln_expand).
+
+    A TorchRL loss module: it reads a window tensordict (keys through `set_keys(frame=..., flow=...,
+    action=...)`) and returns a TensorDict whose "loss_*" entries sum to the world model's objective
+    (loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl, loss_action, loss_adversarial, those the phase
+    has), so a plain TorchRL loop works:
+
+        losses = objective(batch)
+        sum(v for k, v in losses.items() if k.startswith("loss_")).backward()   # the world model's
+        losses["discriminator_loss"].backward()                                 # the discriminator's
+
+    Where the adversarial term is on, the discriminator's entries are apart and not "loss_*":
+    discriminator_loss (what its optimizer steps on) and its detached halves discriminator_loss_real /
+    discriminator_loss_fake (the inputs of `margin_rule`). loss_adversarial reaches only the generator and
+    discriminator_loss only the discriminator. MCNet's margin rule, which may drop loss_adversarial or skip
+    the discriminator's update, is the trainer's (`acvg_rl.training.trainer`).
 
     The first `context_length` frames are the observed context; the world model predicts the rest
     with the phase's action mode. In phases that train the generator, `teacher_forcing` is the probability
     that a predicted step is fed the true action a_t instead (1: teacher forcing; in between: scheduled
     sampling; 0: the paper's rule), drawn per window and step from torch's global RNG.
     `separate_gradients` isolates the actor in the dual phase (ACVGWorldModel.rollout's isolate_actor): frame
-    losses train the generator, the action loss the actor, as the official code's two tapes. Returns a TensorDict of weighted loss_* terms, plus
-    loss_discriminator / loss_d_real / loss_d_fake where the adversarial term is on.
+    losses train the generator, the action loss the actor, as the official code's two tapes.
     """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Keys of the window's frames x_t, flow maps o_t and actions a_t (all [B, K+T, ...])."""
+
+        frame: NestedKey = "frame"
+        flow: NestedKey = "flow"
+        action: NestedKey = "action"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    world_model: nn.Module
 
     def __init__(self, world_model: nn.Module, phase: Phase, context_length: int, *,
                  reconstruction: ReconstructionLoss | None = None, action: ActionLoss | None = None,
@@ -37,12 +67,41 @@ class ACVGObjective(nn.Module):
         self.action = action or ActionLoss()
         self.adversarial = adversarial if phase.adversarial else None
 
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass  # no value estimator
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        k = self.tensor_keys
+        return [k.frame, k.flow, k.action]
+
+    @in_keys.setter
+    def in_keys(self, value) -> None:  # TensorDictModuleBase assigns it; the keys come from set_keys
+        pass
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The entries `forward` returns in this phase: the loss_* terms, then the discriminator's."""
+        keys = []
+        if self.phase.beta:
+            keys += ["loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl"]
+        if self.phase.gamma and getattr(self.world_model, "has_actor", False):
+            keys.append("loss_action")
+        if self.phase.beta and self.adversarial is not None:
+            keys += ["loss_adversarial", *DISCRIMINATOR_KEYS]
+        return keys
+
+    @out_keys.setter
+    def out_keys(self, value) -> None:
+        pass
+
     def predict(self, window: TensorDictBase) -> TensorDict:
         """Split `window` into context and future; returns a [B] tensordict with the true future
         ("frame", "flow", "action": [B, T, ...]), "context" ([B, K]) and the rollout under "pred" ([B, T])."""
-        k = self.context_length
-        context = window[:, :k].select("frame", "flow", "action")
-        future = window[:, k:].select("frame", "flow", "action")
+        k, keys = self.context_length, self.tensor_keys
+        names = {"frame": keys.frame, "flow": keys.flow, "action": keys.action}
+        full = TensorDict({name: window.get(key) for name, key in names.items()}, batch_size=window.shape[:2])
+        context, future = full[:, :k], full[:, k:]
         horizon = future.shape[1]
         mask = None
         if self.teacher_forcing > 0 and self.phase.train_generator:
@@ -51,22 +110,25 @@ class ACVGObjective(nn.Module):
         pred = self.world_model.rollout(context, horizon, action_mode=self.phase.action_mode,
                                         future_actions=future.get("action") if mask is not None else None,
                                         teacher_mask=mask, isolate_actor=isolate)
-        td = TensorDict({key: future.get(key) for key in ("frame", "flow", "action")}, batch_size=window.shape[:1])
+        td = TensorDict({name: future.get(name) for name in names}, batch_size=window.shape[:1])
         td.set("context", context)
         td.set("pred", pred)
         return td
 
-    def forward(self, window: TensorDictBase) -> TensorDict:
-        td = self.predict(window) if "pred" not in window.keys() else window
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """A [B, K+T] window (or the output of `predict`) -> the phase's weighted terms (see the class)."""
+        td = self.predict(tensordict) if "pred" not in tensordict.keys() else tensordict
         losses = {}
         if self.phase.beta:
             for key, value in self.reconstruction(td).items():
                 losses[key] = self.phase.beta * value
-            if self.adversarial is not None:
-                adv = self.adversarial(td)
-                losses["loss_adversarial"] = self.phase.beta * adv["loss_adversarial"]
-                for key in ("loss_discriminator", "loss_d_real", "loss_d_fake"):
-                    losses[key] = adv[key]
+        # loss_action before loss_adversarial: the loss_* entries in this order sum to exactly the trainer's
+        # total (the likelihood terms, then the adversarial one).
         if self.phase.gamma and getattr(self.world_model, "has_actor", False):
             losses["loss_action"] = self.phase.gamma * self.action(td)["loss_action"]
+        if self.phase.beta and self.adversarial is not None:
+            adv = self.adversarial(td)
+            losses["loss_adversarial"] = self.phase.beta * adv["loss_adversarial"]
+            for key in DISCRIMINATOR_KEYS:
+                losses[key] = adv[key]
         return TensorDict(losses, batch_size=[])

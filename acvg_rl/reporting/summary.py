@@ -63,8 +63,8 @@ def format_summary(report: dict[str, Any], run_dir: Path, history: list[dict[str
     for row in history:
         last[row["phase"]] = row
     for phase, row in last.items():
-        terms = ", ".join(f"{k.replace('loss_', '')} {v:.4f}" for k, v in row.items()
-                          if k.startswith("loss_") and k not in ("loss_d_real", "loss_d_fake"))
+        terms = ", ".join(f"{k.replace('_loss', '').replace('loss_', '')} {v:.4f}" for k, v in row.items()
+                          if k.startswith("loss_") or k == "discriminator_loss")
         lines.append(f"phase {phase:<9} step {row['step']:>6}: {terms}")
     lines.append("-" * 72)
     lines += format_results(report)

@@ -19,14 +19,15 @@ from tqdm.auto import tqdm
 
 from acvg_rl.evaluation.health import gradient_norms, network_health
 from acvg_rl.method.action_loss import ActionLoss
-from acvg_rl.method.adversarial_loss import AdversarialLoss, margin_rule
+from acvg_rl.method.adversarial_loss import DISCRIMINATOR_KEYS, AdversarialLoss, margin_rule
 from acvg_rl.method.objective import ACVGObjective
 from acvg_rl.method.phases import PHASES, configure_trainable
 from acvg_rl.method.reconstruction_loss import ReconstructionLoss
 from acvg_rl.training import distributed as D
 from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint
 
-#: The terms that make up the generator's (and actor's) objective; the discriminator's are apart.
+#: The likelihood terms of the generator's (and actor's) objective: its loss_* terms but loss_adversarial,
+#: which the margin rule may drop. The discriminator's entries (DISCRIMINATOR_KEYS) are not loss_*.
 MODEL_TERMS = ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_action")
 
 
@@ -222,11 +223,13 @@ class Trainer:
             raise TrainingDiverged(f"phase {self.phase}, step {self.step}: {', '.join(bad)} is not finite; "
                                    f"stopping ({where}). Try a lower optim.lr or optim.grad_clip.")
         update_d = update_g = True
-        if "loss_discriminator" in losses:
-            update_d, update_g = margin_rule(values["loss_d_real"], values["loss_d_fake"], c.margin)
-        total = sum(losses[k] for k in MODEL_TERMS if k in losses)
-        if update_g and "loss_adversarial" in losses:
-            total = total + losses["loss_adversarial"]
+        adversarial = "discriminator_loss" in losses
+        if adversarial:
+            update_d, update_g = margin_rule(values["discriminator_loss_real"], values["discriminator_loss_fake"],
+                                             c.margin)
+        # The objective's loss_* terms, the likelihood ones first: their plain sum, less loss_adversarial
+        # where the margin rule blocks the generator's adversarial update.
+        total = sum(v for k, v in losses.items() if k.startswith("loss_") and (update_g or k != "loss_adversarial"))
         skip_model = not update_g and c.margin_skips_generator
         for opt in self.optimizers.values():
             opt.zero_grad(set_to_none=True)
@@ -234,11 +237,9 @@ class Trainer:
         health = c.health_every and (self.step + 1) % c.health_every == 0 and self.dist.is_main
         if health:
             values.update({f"health/{k}": v for k, v in gradient_norms(self.world_model).items()})
-        if "loss_discriminator" in losses:
-            # loss_adversarial reached the discriminator's weights too: only its own loss moves them.
-            self.optimizers["discriminator"].zero_grad(set_to_none=True)
-            if update_d:
-                losses["loss_discriminator"].backward()
+        if adversarial and update_d:
+            # Only its own loss moves the discriminator (loss_adversarial runs it on detached weights).
+            losses["discriminator_loss"].backward()
         factor = lr_factor(self.step, c.steps[self.phase], c.lr_schedule, c.warmup_steps, c.lr_min_ratio)
         for name, opt in self.optimizers.items():
             if name == "discriminator" and not update_d:
@@ -279,8 +280,8 @@ class Trainer:
                     elapsed = time.perf_counter() - tic
                     values["steps_per_second"] = c.log_every / max(elapsed, 1e-9)
                     tic = time.perf_counter()
-                    bar.set_postfix({k.replace("loss_", ""): f"{v:.4g}" for k, v in values.items()
-                                     if k.startswith("loss_") and k not in ("loss_d_real", "loss_d_fake")})
+                    bar.set_postfix({k.replace("_loss", "").replace("loss_", ""): f"{v:.4g}" for k, v in values.items()
+                                     if k.startswith("loss_") or k == DISCRIMINATOR_KEYS[0]})
                     self._log(values)
                 if self.step % c.checkpoint_every == 0 and self.step < n:
                     self.checkpoint()

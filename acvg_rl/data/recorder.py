@@ -1,4 +1,7 @@
-"""Record (video, action) episodes in the project's `Episode` format from any gymnasium env."""
+"""Record (video, action) episodes in the project's `Episode` format from any gymnasium env.
+
+A data source like the readers: it lives in the data package and uses the simulator (`acvg_rl.envs`),
+which knows nothing of episodes or datasets."""
 
 from __future__ import annotations
 
