@@ -4,7 +4,8 @@ Reset warms the model up over a context (a TensorDict of batch [*, K] with "fram
 e.g. a replay-buffer sample) given as the "context" entry of the reset tensordict or with
 `set_context`; the first observation is x~_K. Each step pairs the action a_t with the current frame
 x~_t and observes x~_{t+1} (so `env.rollout` with actions a_K.. equals
-`ACVGWorldModel.rollout(context, T, "given", a_K..)`). The whole recurrent state travels in the tensordict
+`ACVGWorldModel.rollout(context, T, "given", a_K..)`: both run the model's `WorldModelStep`, the reset
+through `init_state`, each env step directly). The whole recurrent state travels in the tensordict
 (observation and state specs), so any batch works and planners can expand it over candidates.
 Imagination never terminates; the reward is `reward_fn(x~_{t+1})`, 0 by default.
 """
@@ -28,10 +29,12 @@ ROAM_ACTION_BOUND = 2.2
 
 
 class ImaginationEnv(ModelBasedEnvBase):
-    """Imagined rollouts of a `ACVGWorldModel`.
+    """Imagined rollouts of an `ACVGWorldModel`: TorchRL's `WorldModelEnv` idea (a `ModelBasedEnvBase`
+    driving the model's step module), with a reset that warms up over a real context and specs built from
+    the model.
 
     Args:
-        world_model: the model to imagine with (its `step` runs each env step).
+        world_model: the model to imagine with (its `step_module()` runs each env step).
         context: optional default reset context, batch [*, K]; its leading dims set the default batch size.
         batch_size: env batch size (default: the context's leading dims, else []). Batch is not locked:
             reset and step accept any batch.
