@@ -18,7 +18,7 @@ from acvg_rl.data.dataset import iter_windows
 from acvg_rl.evaluation.health import network_health
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr, ssim
-from acvg_rl.models.registry import build_world_model
+from acvg_rl.world_model import build_world_model
 
 torch.set_num_threads(1)
 torch.set_flush_denormal(True)
