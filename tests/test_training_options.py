@@ -126,3 +126,14 @@ def test_phase_lengths_in_windows_or_in_clips_by_hand():
         "generator": 90}
     with pytest.raises(ValueError, match="epoch_unit"):
         phase_steps(phases, ["generator"], 16800, 15, 8, 1, epoch_unit="frames")
+
+
+def test_phase_end_checkpoints_survive_the_rotation(tmp_path):
+    from acvg_rl.training.checkpoint import list_checkpoints, load_checkpoint_file
+    wm, disc = tiny_world_model(), tiny_discriminator()
+    config = trainer_config(steps={"generator": 2, "actor": 2, "dual": 2}, keep_checkpoints=1, checkpoint_every=1)
+    Trainer(wm, disc, batch_sampler(), config, tmp_path).run()
+    assert len(list_checkpoints(tmp_path)) == 1
+    for done, following in (("generator", "actor"), ("actor", "dual"), ("dual", "done")):
+        state = load_checkpoint_file(tmp_path / f"end_of_{done}.pt")  # hashed, weights_only
+        assert state["phase"] == following and state["step"] == 0

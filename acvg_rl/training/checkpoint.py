@@ -57,6 +57,20 @@ def save_checkpoint(directory: str | Path, state: dict[str, Any], keep: int = 3)
     return path
 
 
+def save_named_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
+    """Write `state` to `path` (atomic, with its .sha256) outside the rotation: e.g. the end of a phase, which
+    `phases.only=NEXT init_checkpoint=PATH` starts from and which `keep` must not delete."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    data = buffer.getvalue()
+    _atomic_write(path, data)
+    _atomic_write(path.with_name(path.name + ".sha256"), hashlib.sha256(data).hexdigest().encode())
+    _fsync_dir(path.parent)
+    return path
+
+
 def list_checkpoints(directory: str | Path) -> list[Path]:
     """Checkpoint files in `directory`, oldest first (complete or not)."""
     directory = Path(directory)

@@ -24,7 +24,7 @@ from acvg_rl.method.objective import ACVGObjective
 from acvg_rl.method.phases import PHASES, configure_trainable
 from acvg_rl.method.reconstruction_loss import ReconstructionLoss
 from acvg_rl.training import distributed as D
-from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint
+from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint, save_named_checkpoint
 
 #: The likelihood terms of the generator's (and actor's) objective: its loss_* terms but loss_adversarial,
 #: which the margin rule may drop. The discriminator's entries (DISCRIMINATOR_KEYS) are not loss_*.
@@ -172,10 +172,12 @@ class Trainer:
         self.last_checkpoint = path
         return True
 
-    def checkpoint(self) -> None:
+    def checkpoint(self, phase_end: str | None = None) -> None:
         state = self.state_dict()  # collective (RNG states of all ranks)
         if self.dist.is_main:
             self.last_checkpoint = save_checkpoint(self.checkpoint_dir, state, keep=self.config.keep_checkpoints)
+            if phase_end is not None:  # kept whatever `keep`: the next phase can start from it alone
+                save_named_checkpoint(self.checkpoint_dir / f"end_of_{phase_end}.pt", state)
         D.barrier(self.dist)
 
     # --- one phase ---------------------------------------------------------------------------
@@ -289,7 +291,7 @@ class Trainer:
             self.phase_index += 1
             self.step = 0
             self.optimizers = {}  # the next phase starts with fresh optimizers over its own parameters
-            self.checkpoint()  # at each phase end: the next phase can start from it alone
+            self.checkpoint(phase_end=self.config.phases[self.phase_index - 1])
 
     def _log(self, values: dict[str, float]) -> None:
         row = {"phase": self.phase, "step": self.step, "global_step": self.global_step, **values}

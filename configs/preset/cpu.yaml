@@ -1,6 +1,6 @@
 # @package _global_
 # The default: 64x64 embedded data, a small ACVG, the whole job (build, 3 phases, evaluation) in about
-# 10 minutes on 2 CPU cores. Where it departs from the official architecture and objective, and why, is
+# 15 minutes on 2 CPU cores (bf16 and channels_last where the CPU runs them fast). Where it departs from the official architecture and objective, and why, is
 # measured in docs/experiments.md:
 # - the decoder warps x_t by a predicted displacement field (output_mode=warp) whose last layer is linear in
 #   the action (action_head): camera motion moves the image, and the action sets how; it starts as copy-last;
@@ -32,9 +32,9 @@ optim:
   schedule: cosine
   warmup_steps: 20
 phases:
-  generator: {iterations: 300, epochs: null}
-  actor: {iterations: 100, epochs: null}
-  dual: {iterations: 150, epochs: null}
+  generator: {iterations: 900, epochs: null}
+  actor: {iterations: 300, epochs: null}
+  dual: {iterations: 450, epochs: null}
 checkpoint_every: 100
 log_every: 10
 eval:
