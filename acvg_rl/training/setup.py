@@ -40,7 +40,7 @@ def cpu_has_fast_bf16() -> bool:
 def resolve_autocast(precision: str, device: torch.device) -> torch.dtype | None:
     """The autocast dtype: bf16 where it is fast (CUDA with bf16; CPUs with AVX512-BF16 or AMX), else None.
 
-    Measured in benchmarks/bench_precision.py (per op, fp32 vs bf16, with and without channels_last).
+    Measured in benchmarks/bench_training_step.py (fp32 vs bf16, with and without channels_last).
     """
     if precision == "fp32":
         return None
