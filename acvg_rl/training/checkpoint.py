@@ -44,13 +44,7 @@ def save_checkpoint(directory: str | Path, state: dict[str, Any], keep: int = 3)
     directory.mkdir(parents=True, exist_ok=True)
     existing = list_checkpoints(directory)
     seq = int(_NAME.match(existing[-1].name).group(1)) + 1 if existing else 0
-    path = directory / f"ckpt_{seq:08d}.pt"
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    data = buffer.getvalue()
-    _atomic_write(path, data)
-    _atomic_write(path.with_name(path.name + ".sha256"), hashlib.sha256(data).hexdigest().encode())
-    _fsync_dir(directory)
+    path = save_named_checkpoint(directory / f"ckpt_{seq:08d}.pt", state)
     for old in list_checkpoints(directory)[:-keep] if keep > 0 else []:
         old.with_name(old.name + ".sha256").unlink(missing_ok=True)
         old.unlink(missing_ok=True)
