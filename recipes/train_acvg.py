@@ -10,7 +10,6 @@ Any config value can be overridden (hydra syntax); see configs/train.yaml.
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from pathlib import Path
 

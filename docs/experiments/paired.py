@@ -14,6 +14,7 @@ import torch
 from acvg_rl.data.dataset import iter_windows
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr, ssim
+from score import run_dataset  # docs/experiments/score.py, beside this script
 
 torch.set_num_threads(1)
 torch.set_flush_denormal(True)
@@ -22,11 +23,9 @@ K, T = 5, 20
 
 def main(run_a: str, run_b: str, num_windows: int = 96) -> dict:
     models = {name: load_run_model(name)[0] for name in (run_a, run_b)}
-    size = models[run_a].image_size
     scores = {name: {"psnr": [], "ssim": []} for name in models}
     with torch.no_grad():
-        for w in iter_windows(f"datasets/ego_corridor_{size}px_20000f_s1", "test", window=K + T, batch_size=16,
-                              max_windows=num_windows):
+        for w in iter_windows(run_dataset(run_a), "test", window=K + T, batch_size=16, max_windows=num_windows):
             ctx, fut = w[:, :K].select("frame", "flow", "action"), w[:, K:]
             for name, model in models.items():
                 pred = model.rollout(ctx, T, "closed_loop")["frame"]

@@ -11,8 +11,10 @@ the action MSE of the actor and of holding a_(K-1), the frame change from +1 vs 
 
 import json
 import sys
+from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 
 from acvg_rl.data.dataset import iter_windows
 from acvg_rl.evaluation.health import network_health
@@ -25,12 +27,16 @@ torch.set_flush_denormal(True)
 K, T = 5, 20
 
 
+def run_dataset(run: str) -> str:
+    """The built dataset a run trained on (its config.yaml's data.dataset_dir)."""
+    return str(OmegaConf.load(Path(run) / "config.yaml").data.dataset_dir)
+
+
 def main(run: str, num_windows: int = 64) -> dict:
     torch.manual_seed(0)
     model, record = load_run_model(run)
-    size = record["image_size"]
-    dataset = f"datasets/ego_corridor_{size}px_20000f_s1"
-    copy = build_world_model("copy_last", size, record["action_dim"])
+    dataset = run_dataset(run)
+    copy = build_world_model("copy_last", record["image_size"], record["action_dim"])
     scores = {m: {"psnr": [], "ssim": []} for m in ("closed", "held", "true", "copy")}
     action_se = {"closed": [], "held": []}
     health = []
