@@ -19,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
 from acvg_rl.data.dataset import make_replay_buffer, read_metadata, sample_windows
+from acvg_rl.data.transforms import WindowToModelInputs
 from acvg_rl.data.errors import DataError
 from acvg_rl.evaluation.loading import save_run_model
 from acvg_rl.evaluation.study import EvalOptions, run_study
@@ -64,8 +65,11 @@ def train(cfg: DictConfig) -> None:
     dataset_dir = Path(cfg.data.dataset_dir)
     metadata = read_metadata(dataset_dir)
     window = cfg.context + cfg.horizon
+    # uint8 windows from the memory map; floats and flow maps are made on the training device
     buffer = make_replay_buffer(dataset_dir, "train", batch_size=cfg.batch_size, slice_len=window,
-                                action_noise=cfg.data.action_noise, noise_seed=cfg.seed + dist.rank)
+                                action_noise=cfg.data.action_noise, noise_seed=cfg.seed + dist.rank,
+                                model_inputs=False)
+    to_model_inputs = WindowToModelInputs(window)
 
     # 2. Model: identical initial weights on every rank, then a different sampling stream per rank.
     torch.manual_seed(cfg.seed)
@@ -110,8 +114,8 @@ def train(cfg: DictConfig) -> None:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.yaml").write_text(resolved)
         logger = get_logger(cfg.logger.backend, logger_name=str(run_dir), experiment_name="logs")
-    trainer = Trainer(world_model, discriminator, lambda: sample_windows(buffer), config, ckpt_dir,
-                      logger=logger, dist=dist, device=device)
+    sample = lambda: to_model_inputs(sample_windows(buffer).to(device))  # noqa: E731
+    trainer = Trainer(world_model, discriminator, sample, config, ckpt_dir, logger=logger, dist=dist, device=device)
     if cfg.resume and trainer.resume() and dist.is_main:
         print(f"resumed from {trainer.last_checkpoint} (phase {trainer.phase if not trainer.finished else 'done'}, "
               f"step {trainer.step})")

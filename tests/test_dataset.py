@@ -31,7 +31,7 @@ from acvg_rl.data.dataset import (
 from acvg_rl.data.episode import Episode
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.preprocess import clip_bounds, preprocess_episode, resize_frames
-from acvg_rl.data.transforms import frames_to_float
+from acvg_rl.data.transforms import WindowToModelInputs, frames_to_float
 
 
 def make_episode(i: int, length: int, split: str = "train", *, size: int = 16, action_dim: int = 2,
@@ -209,6 +209,31 @@ def test_sampled_flows(built):
     assert (flow[:, 0] == 0).all()
     assert torch.equal(flow[:, 1:], frame[:, 1:] - frame[:, :-1])
     assert flow[:, 1:].abs().sum() > 0
+
+
+def test_row_storage_gathers_what_tensordict_indexing_gathers(built):
+    storage = load_storage(built, "train")
+    rows = storage._storage  # the memory-mapped TensorDict
+    index = torch.tensor([5, 0, 5, len(storage) - 1, 17])
+    for given in (index, index.numpy(), (index,)):
+        got = storage.get(given)
+        assert got.batch_size == torch.Size([5]) and set(got.keys()) == set(rows.keys())
+        for key in rows.keys():
+            assert not isinstance(got[key], MemoryMappedTensor), key  # fresh tensors, not views of the map
+            assert torch.equal(got[key], rows[key][index]), key
+    assert torch.equal(storage.get(slice(2, 4))["frame"], rows["frame"][2:4])  # other indices: TensorStorage's path
+    got["frame"].zero_()  # a gathered batch is the caller's: writing to it leaves the files alone
+    assert rows["frame"][index].any()
+
+
+def test_uint8_samples_become_the_same_model_inputs(built):
+    torch.manual_seed(3)
+    raw = sample_windows(make_replay_buffer(built, "train", batch_size=4, slice_len=15, model_inputs=False))
+    torch.manual_seed(3)
+    ready = sample_windows(make_replay_buffer(built, "train", batch_size=4, slice_len=15))
+    assert raw["frame"].dtype == torch.uint8 and "flow" not in raw.keys()
+    converted = WindowToModelInputs(15)(raw.clone())
+    assert torch.equal(converted["frame"], ready["frame"]) and torch.equal(converted["flow"], ready["flow"])
 
 
 def test_iter_windows_deterministic_and_non_overlapping(built):

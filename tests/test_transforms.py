@@ -127,3 +127,11 @@ def test_replay_buffer_action_noise_does_not_touch_the_storage(small_dataset):
     noise = batch["action"] - clean
     assert noise.std().item() == pytest.approx(0.2, rel=0.1)
     assert torch.equal(load_storage(small_dataset, "train").get(slice(None))["action"], stored)
+
+
+def test_flow_maps_of_frames_that_need_gradients():
+    frames = torch.rand(2, 4, 3, 5, 5, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    flow = flow_maps(frames)
+    assert torch.equal(flow, flow_maps(frames.detach()))
+    flow[:, 2].sum().backward()  # o_2 = x_2 - x_1
+    assert (frames.grad[:, 2] == 1).all() and (frames.grad[:, 1] == -1).all() and (frames.grad[:, [0, 3]] == 0).all()

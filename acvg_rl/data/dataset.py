@@ -29,12 +29,13 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer, TensorStorage
+from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer
 from tqdm.auto import tqdm
 
 from acvg_rl.data.episode import Episode
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.preprocess import clip_bounds, preprocess_episode
+from acvg_rl.data.row_storage import MemmapRowStorage
 from acvg_rl.data.storage_files import SPLIT_FILES, is_partial_build, open_split
 from acvg_rl.data.transforms import ActionNoise, WindowToModelInputs
 
@@ -353,7 +354,7 @@ def verify_dataset(root: str | Path) -> dict[str, Any]:
     return metadata
 
 
-def load_storage(root: str | Path, split: str) -> TensorStorage:
+def load_storage(root: str | Path, split: str) -> MemmapRowStorage:
     """Memory-map one split's storage read-only (no copy, no decoding, no pickle), its files checked first."""
     root = Path(root)
     metadata = read_metadata(root)
@@ -364,7 +365,7 @@ def load_storage(root: str | Path, split: str) -> TensorStorage:
         raise DataError(f"{root}: the {split} split is empty")
     rows = open_split(root / split, counts["frames"], metadata["image_size"][0], metadata["action_dim"],
                       counts["clips"])
-    return TensorStorage(rows, max_size=counts["frames"])
+    return MemmapRowStorage(rows)
 
 
 def make_replay_buffer(
@@ -375,17 +376,22 @@ def make_replay_buffer(
     slice_len: int = 15,
     action_noise: float = 0.0,
     noise_seed: int = 0,
+    model_inputs: bool = True,
 ) -> TensorDictReplayBuffer:
     """A replay buffer over a built dataset that samples `batch_size` windows of `slice_len` frames,
     never across a clip boundary, with "frame" (float, [-1, 1]), "flow", "action", "episode", "clip"
     and "t". The sample is flat [batch_size * slice_len], as SliceSampler's are: use
-    ``sample_windows(buffer)`` (or ``.reshape(batch_size, slice_len)``) for [B, L]."""
+    ``sample_windows(buffer)`` (or ``.reshape(batch_size, slice_len)``) for [B, L].
+
+    model_inputs=False keeps "frame" uint8 and adds no "flow": the trainer then makes them with
+    ``WindowToModelInputs`` on its device (a quarter of the bytes to move, the conversion on the GPU)."""
     storage = load_storage(root, split)
     # truncated_key=None: clips carry no done flags, and looking for them would read every frame twice.
     sampler = SliceSampler(slice_len=slice_len, traj_key="clip", strict_length=True, cache_values=True,
                            truncated_key=None)
     buffer = TensorDictReplayBuffer(storage=storage, sampler=sampler, batch_size=batch_size * slice_len)
-    buffer.append_transform(WindowToModelInputs(slice_len))
+    if model_inputs:
+        buffer.append_transform(WindowToModelInputs(slice_len))
     if action_noise > 0:
         buffer.append_transform(ActionNoise(action_noise, seed=noise_seed))
     return buffer
