@@ -18,7 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
-from acvg_rl.data.dataset import make_replay_buffer, read_metadata, sample_windows
+from acvg_rl.data.dataset import action_statistics, make_replay_buffer, read_metadata, sample_windows
 from acvg_rl.data.transforms import WindowToModelInputs
 from acvg_rl.data.errors import DataError
 from acvg_rl.evaluation.loading import save_run_model
@@ -76,6 +76,8 @@ def train(cfg: DictConfig) -> None:
     image_size, action_dim = metadata["image_size"][0], metadata["action_dim"]
     model_kwargs = OmegaConf.to_container(cfg.model.kwargs, resolve=True)
     world_model = build_world_model(cfg.model.name, image_size, action_dim, **model_kwargs).to(device)
+    if getattr(world_model.generator, "action_standardize", False):
+        world_model.generator.set_action_statistics(*action_statistics(dataset_dir))
     discriminator = None
     if cfg.loss.adversarial:
         disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator, resolve=True)

@@ -188,3 +188,30 @@ def test_residual_actor_starts_by_holding_the_last_action():
     torch.testing.assert_close(pred["action"], ctx["action"][:, -1:].expand(-1, 4, -1))
     (pred["action"] - 1).pow(2).mean().backward()
     assert wm.actor.mlp[-1].weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("action_head", [False, True])
+def test_action_standardize_feeds_the_standardized_action(action_head):
+    torch.manual_seed(0)
+    plain = Generator(image_size=32, output_mode="warp", action_head=action_head, **TINY)
+    standard = Generator(image_size=32, output_mode="warp", action_head=action_head, action_standardize=True, **TINY)
+    for p in plain.decoder.head.parameters():  # the head starts at zero: give it something to show
+        torch.nn.init.normal_(p, std=0.1)
+    standard.load_state_dict({**plain.state_dict(), "action_mean": torch.zeros(2), "action_std": torch.ones(2)})
+    frame, flow = torch.rand(2, 3, 32, 32) * 2 - 1, torch.rand(2, 3, 32, 32) * 0.1
+    action = torch.tensor([[0.6, -0.2], [0.9, 0.3]])
+    # until the statistics are set it is the identity
+    torch.testing.assert_close(standard.step(frame, flow, action, standard.init_state(2))[0],
+                               plain.step(frame, flow, action, plain.init_state(2))[0])
+    mean, std = torch.tensor([0.6, 0.0]), torch.tensor([0.2, 0.1])
+    standard.set_action_statistics(mean, std)
+    got = standard.step(frame, flow, action, standard.observe(frame, flow, action, standard.init_state(2)))[0]
+    z = (action - mean) / std
+    want = plain.step(frame, flow, z, plain.observe(frame, flow, z, plain.init_state(2)))[0]
+    torch.testing.assert_close(got, want)
+    assert not torch.allclose(got, plain.step(frame, flow, action, plain.init_state(2))[0])
+    assert torch.equal(standard.state_dict()["action_std"], std)  # saved with the weights
+    with pytest.raises(ValueError, match="std > 0"):
+        standard.set_action_statistics(mean, torch.tensor([0.2, 0.0]))
+    # action-free generators have nothing to standardize
+    assert not Generator(image_size=32, action_path="none", action_standardize=True, **TINY).action_standardize

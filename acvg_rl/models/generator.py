@@ -126,6 +126,10 @@ class Generator(FramePredictor):
             predicted change (or displacement, in "warp" mode) is linear in the action by construction, as a
             camera's image motion is in its velocity. Off in the official architecture; ignored by generators
             without an action input (action_path="none").
+        action_standardize: the generator reads (a_t - mean) / std of the training actions instead of a_t
+            (buffers `action_mean`, `action_std`, set with `set_action_statistics`; identity until then).
+            A normalized forward velocity sits around +0.6: uncentred, its product terms in the joins and the
+            head are nearly collinear with the action-free ones and learn slowly. Off in the official code.
     """
 
     def __init__(
@@ -147,6 +151,7 @@ class Generator(FramePredictor):
         norm: str = "none",
         flow_scale: float = 1.0,
         action_head: bool = False,
+        action_standardize: bool = False,
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -190,6 +195,22 @@ class Generator(FramePredictor):
         action_head = bool(action_head) and self.action_conditioned
         self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
                                activation, norm, action_dim=action_dim if action_head else 0)
+        self.action_standardize = bool(action_standardize) and self.action_conditioned
+        if self.action_standardize:
+            self.register_buffer("action_mean", torch.zeros(action_dim))
+            self.register_buffer("action_std", torch.ones(action_dim))
+
+    def set_action_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """The training actions' per-dimension mean and standard deviation (used if action_standardize)."""
+        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+        if mean.shape != (self.action_dim,) or std.shape != (self.action_dim,) or not (std > 0).all():
+            raise ValueError(f"action statistics must be [{self.action_dim}] with std > 0, got mean {mean.tolist()} "
+                             f"std {std.tolist()}")
+        self.action_mean.copy_(mean)
+        self.action_std.copy_(std)
+
+    def _standardized(self, action: torch.Tensor) -> torch.Tensor:
+        return (action - self.action_mean) / self.action_std if self.action_standardize else action
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -229,9 +250,10 @@ class Generator(FramePredictor):
 
     def observe(self, frame, flow, action, state):
         # Only the motion path is recurrent: skipping content and decoder leaves the state unchanged.
-        return self._motion(flow, action, state)[2]
+        return self._motion(flow, self._standardized(action), state)[2]
 
     def step(self, frame, flow, action, state):
+        action = self._standardized(action)
         motion_out, motion_skips, new_state = self._motion(flow, action, state)
         content, content_skips = self.content(self._join(frame, action, "content", "input"))
         content = self._join(content, action, "content", "bottleneck")
