@@ -165,7 +165,7 @@ def test_registry_errors_and_kwargs():
     assert vanet.generator.state_names[-1] == "prev_flow"
 
 
-@pytest.mark.parametrize("name", ["acvg", "mcnet"])
+@pytest.mark.parametrize("name", ["acvg", "vanet"])
 def test_residual_output_starts_as_copy_last_and_learns_the_change(name):
     """output_mode="residual" (x_t + F, the paper's eq. 3): untrained, it predicts the last frame; its
     gradient reaches the last layer so training moves it off copy-last."""

@@ -2,9 +2,9 @@
 
   acvg      ACVG generator ([o_t, a_t] motion path) + actor            (paper)
   acvg_fa   ACVG generator, future actions held at a_{K-1}, no actor   (paper's ACVG-fa ablation)
-  acpnet    action joined with x_t in the content path, held action    (Sarkar et al. 2023)
+  acpnet    a_t tiled and joined with the image x_t at the content path's input, held action (Sarkar et al. 2023)
   vanet     velocity o_t and acceleration o_t - o_{t-1} paths, no action (Sarkar et al. 2021)
-  mcnet     motion (o_t) and content paths, no action                  (Villegas et al. 2017)
+  mcnet     its own network, `acvg_rl.models.mcnet.MCNet`              (Villegas et al. 2017)
   copy_last x~_{t+1} = x_t
   linear    x~_{t+1} = clip(x_t + o_t, -1, 1)
 """
@@ -17,13 +17,14 @@ import torch
 
 from acvg_rl.models.generator import FramePredictor
 
-#: Generator kwargs that make each learned model (the rest are shared architecture kwargs).
+#: Generator kwargs that make each learned `Generator` variant (the rest are shared architecture kwargs);
+#: mcnet is its own network (acvg_rl/models/mcnet.py).
 GENERATOR_VARIANTS: dict[str, dict[str, Any]] = {
     "acvg": {"action_path": "motion", "motion_inputs": ("velocity",)},
     "acvg_fa": {"action_path": "motion", "motion_inputs": ("velocity",)},
-    "acpnet": {"action_path": "content", "motion_inputs": ("velocity",)},
+    # The ACVG paper (line 185): ACPNet "used similar augmentation of action with the image x_t".
+    "acpnet": {"action_path": "content", "action_join": "input", "motion_inputs": ("velocity",)},
     "vanet": {"action_path": "none", "motion_inputs": ("velocity", "acceleration")},
-    "mcnet": {"action_path": "none", "motion_inputs": ("velocity",)},
 }
 
 

@@ -12,6 +12,7 @@ from acvg_rl.models.actor import Actor
 from acvg_rl.models.baselines import GENERATOR_VARIANTS, CopyLast, LinearExtrapolation
 from acvg_rl.models.discriminator import Discriminator
 from acvg_rl.models.generator import FramePredictor, Generator
+from acvg_rl.models.mcnet import MCNet
 
 MODEL_NAMES: tuple[str, ...] = ("acvg", "acvg_fa", "acpnet", "vanet", "mcnet", "copy_last", "linear")
 #: Models whose predictions depend on the actions they are given.
@@ -21,6 +22,8 @@ PARAMETER_FREE: tuple[str, ...] = ("copy_last", "linear")
 
 GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channels", "convlstm_layers",
                     "convlstm_activation", "action_join", "output_mode", "activation", "norm", "flow_scale", "action_head")
+#: The shared kwargs MCNet reads (its own architecture fixes the rest; see `_build_mcnet`).
+MCNET_KWARGS = ("widths", "convlstm_channels")
 ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
                 "actor_dropout": "dropout", "actor_norm": "norm", "actor_action_bound": "action_bound",
                 "actor_residual": "residual"}
@@ -41,6 +44,9 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
       actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
       actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change).
     Other: image_channels=3.
+    mcnet is its own network (`acvg_rl.models.mcnet.MCNet`, the public MCNet code's architecture): it reads
+      gf = widths[0] (default 64, the code's gf_dim; scales gf/2gf/4gf) and convlstm_channels (default 4gf)
+      and ignores the other generator kwargs (its kernels, ReLUs, tanh ConvLSTM and tanh output are its code's).
     """
     if name not in MODEL_NAMES:
         raise ValueError(f"unknown model {name!r}; choose one of {MODEL_NAMES}")
@@ -53,14 +59,27 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
         return CopyLast(image_size, action_dim, image_channels), None
     if name == "linear":
         return LinearExtrapolation(image_size, action_dim, image_channels), None
-    gen_kwargs = {k: kwargs[k] for k in GENERATOR_KWARGS if k in kwargs}
-    generator = Generator(image_size=image_size, action_dim=action_dim, image_channels=image_channels,
-                          **GENERATOR_VARIANTS[name], **gen_kwargs)
+    if name == "mcnet":
+        mcnet_kwargs = {k: kwargs[k] for k in MCNET_KWARGS if k in kwargs}
+        return _build_mcnet(image_size, action_dim, image_channels, **mcnet_kwargs), None
+    # The variant sets where the action enters; an explicit kwarg (e.g. action_join) overrides it.
+    gen_kwargs = {**GENERATOR_VARIANTS[name], **{k: kwargs[k] for k in GENERATOR_KWARGS if k in kwargs}}
+    generator = Generator(image_size=image_size, action_dim=action_dim, image_channels=image_channels, **gen_kwargs)
     actor = None
     if name == "acvg":
         actor_kwargs = {ACTOR_KWARGS[k]: v for k, v in kwargs.items() if k in ACTOR_KWARGS}
         actor = Actor(action_dim=action_dim, latent_shape=generator.latent_shape, **actor_kwargs)
     return generator, actor
+
+
+def _build_mcnet(image_size: int, action_dim: int, image_channels: int, widths=None,
+                 convlstm_channels: int | None = None) -> MCNet:
+    # A preset shares `widths` across models: MCNet's base width is the first (its scales are gf, 2gf, 4gf by
+    # construction, so the cpu preset's 8/16/32 is exactly MCNet at gf = 8). Kernels, non-linearities and the
+    # output are MCNet's own, so output_mode, activation, convlstm_activation, norm, action_* do not apply.
+    gf = 64 if widths is None else int(tuple(widths)[0])
+    return MCNet(image_size=image_size, action_dim=action_dim, gf=gf, convlstm_channels=convlstm_channels,
+                 image_channels=image_channels)
 
 
 def build_discriminator(image_size: int = 64, num_frames: int = 15, **kwargs: Any) -> Discriminator:
