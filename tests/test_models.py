@@ -90,6 +90,23 @@ def test_action_join(name, join):
     assert out["frame"].shape == (1, 2, 3, 32, 32)
 
 
+def test_acpnet_joins_the_action_with_the_image_at_the_content_input():
+    """The ACVG paper (line 185): ACPNet augments the image x_t with the action. The first content conv sees
+    [x_t, a_t tiled] (3 + m channels), nothing joins a_t at the bottleneck, and the motion path is action-free."""
+    wm = build_world_model("acpnet", image_size=32, **TINY).eval()
+    gen = wm.generator
+    assert gen.action_join == "input" and gen.action_path == "content"
+    assert gen.content.stages[0][0].in_channels == 3 + 2
+    assert gen.motion["velocity"].encoder.stages[0][0].in_channels == 3
+    assert gen.combination.net[0][0].in_channels == 16 + 16  # content bottleneck + ConvLSTM, no action maps
+    # The action reaches the prediction: a changed a_t changes x~_{t+1} from one step on.
+    frame, flow = torch.rand(2, 3, 32, 32) * 2 - 1, torch.zeros(2, 3, 32, 32)
+    state = gen.init_state(2)
+    a = gen.step(frame, flow, torch.zeros(2, 2), state)[0]
+    b = gen.step(frame, flow, torch.full((2, 2), 1.5), state)[0]
+    assert (a - b).abs().amax(dim=(1, 2, 3)).min() > 1e-6
+
+
 def test_conv_lstm_resume_and_td_module():
     lstm = ConvLSTM(5, hidden_channels=[6, 7], num_layers=2, kernel_size=3, activation="tanh")
     xs = torch.randn(4, 1, 5, 8, 8)
