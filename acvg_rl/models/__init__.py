@@ -7,6 +7,7 @@ from acvg_rl.models.blocks import Combination, ConvEncoder, Decoder, SkipFusion
 from acvg_rl.models.conv_lstm import ConvLSTM, ConvLSTMCell
 from acvg_rl.models.discriminator import Discriminator
 from acvg_rl.models.generator import FramePredictor, Generator
+from acvg_rl.models.mcnet import MCNet
 from acvg_rl.models.registry import (
     ACTION_CONDITIONED,
     MODEL_NAMES,
@@ -28,6 +29,7 @@ __all__ = [
     "FramePredictor",
     "Generator",
     "LinearExtrapolation",
+    "MCNet",
     "MODEL_NAMES",
     "PARAMETER_FREE",
     "SkipFusion",

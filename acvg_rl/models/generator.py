@@ -1,4 +1,6 @@
-"""The motion-content frame generator of ACVG (and, by configuration, of ACPNet, VANet and MCNet).
+"""The motion-content frame generator of ACVG (and, by configuration, of ACPNet and VANet).
+
+MCNet is its own network (acvg_rl/models/mcnet.py).
 
 One step t: (x_t, o_t, a_t, state) -> (x~_{t+1}, chi~_{t+1}, new state), as in the paper's section 2.1 and
 the official TF2 code (src/acpnet.py `Generator`, `motion_enc`, `content_enc`, `combination_layer`,
@@ -111,7 +113,7 @@ class Generator(FramePredictor):
         convlstm_activation: "relu" (official) or "tanh".
         action_join: "bottleneck" (tile a_t at the bottleneck and concatenate before the ConvLSTM, as the
             official code) or "input" (tile a_t at full resolution and concatenate to the input map).
-        action_path: "motion" (ACVG: [o_t, a_t]), "content" (ACPNet: [x_t, a_t]) or "none" (MCNet, VANet).
+        action_path: "motion" (ACVG: [o_t, a_t]), "content" (ACPNet: [x_t, a_t]) or "none" (VANet).
         motion_inputs: ("velocity",) = o_t; ("velocity", "acceleration") adds a second motion path over
             o_t - o_{t-1} (VANet).
         image_channels: 3 for RGB.

@@ -16,7 +16,7 @@ One step t: (x_t, o_t, state) -> (x~_{t+1}, h_comb, new state); actions are igno
 Choices where the public code leaves room, or where this project's interface differs:
 - The motion input is the grey-level difference even for RGB data: the code converts every frame to grey
   (tf.image.rgb_to_grayscale, ITU-R BT.601 weights) before differencing, for c_dim=3 as well (its forward and
-  the S1M/UCF-101 loaders), so the motion encoder has one input channel. Grey is linear, so
+  the Sports-1M loader, src/utils.py load_s1m_data), so the motion encoder has one input channel. Grey is linear, so
   gray(x_t) - gray(x_{t-1}) = gray(o_t); the code's frames are differenced in [0, 1] (inverse_transform),
   ours are in [-1, 1], hence the factor 1/2.
 - The code's decoder "deconvolutions" are stride-1 'SAME' transposed convs: a stride-1 transposed conv is a
