@@ -151,8 +151,10 @@ class ACVGWorldModel(nn.Module):
                              f"got {list(teacher_mask.shape)}")
         closed = action_mode == "closed_loop" and self.has_actor
         step = self.step_module(isolate_actor)
-        keys = self._prediction_keys()
-        outputs, actions = [state.select(*keys)], []
+        # Per key, the list of its tensors over time, stacked once at the end (no per-step select or
+        # TensorDict stack: benchmarks/results.md, "Imagination").
+        outputs = {key: [state.get(key)] for key in self._prediction_keys()}
+        actions = []
         for i in range(horizon):
             if action_mode == "given":
                 action = future_actions[..., i, :]
@@ -162,10 +164,13 @@ class ACVGWorldModel(nn.Module):
                     action = torch.where(teacher_mask[..., i, None], future_actions[..., i, :], action)
             actions.append(action)
             if i < horizon - 1:
-                state, prediction = self._advance(step, state, action)
-                outputs.append(prediction)
-        out = torch.stack(outputs, dim=len(lead))
-        out.set("action", torch.stack(actions, dim=len(lead)))
+                state = step.transition(state, action)
+                for key, values in outputs.items():
+                    values.append(state.get(key))
+        dim = len(lead)
+        out = TensorDict({key: torch.stack(values, dim) for key, values in outputs.items()},
+                         batch_size=[*lead, horizon], device=state.device)
+        out.set("action", torch.stack(actions, dim))
         return out
 
     def forward(self, context: TensorDictBase, horizon: int, action_mode: str = "closed_loop",
@@ -182,9 +187,7 @@ class ACVGWorldModel(nn.Module):
 
     # ------------------------------------------------------------------ helpers
     def _advance(self, step: WorldModelStep, state: TensorDictBase, action: torch.Tensor) -> tuple[TensorDict, TensorDict]:
-        td = state.copy()
-        td.set("action", action)
-        new = step(td).get("next").select(*self.state_keys)
+        new = step.transition(state, action)  # = step(state with "action")["next"], without copying the state
         return new, new.select(*self._prediction_keys())
 
     def _prediction_keys(self) -> list[str]:

@@ -3,7 +3,8 @@ rollout, the stepwise API and the imagination env."""
 
 from __future__ import annotations
 
-from tensordict import NestedKey, TensorDictBase
+import torch
+from tensordict import NestedKey, TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from acvg_rl.models.actor import Actor
@@ -46,24 +47,47 @@ class WorldModelStep(TensorDictModuleBase):
         self._actor_in = [k for k in self.actor.in_keys if k != ("next", "latent")] if self.actor is not None else []
         self.in_keys = list(dict.fromkeys(["action", *self._generator_in, *self._actor_in, "frame", "held_action"]))
         self.out_keys = [("next", *((k,) if isinstance(k, str) else k)) for k in keys]
+        # Keys resolved once: the loop reads and writes plain tensors by these keys and calls the networks the
+        # td_module()s wrap (as TensorDictModule.forward does, without its per-call key handling, which cost
+        # ~9 ms of a 20-frame batch-1 rollout: benchmarks/results.md, "Imagination").
+        self._generator_out = [k[1:] for k in self.generator.out_keys]  # without the leading "next"
+        self._action_index = self._generator_in.index("action")
+        if self.actor is not None:
+            self._actor_action_index = list(self.actor.in_keys).index("action")
+            self._actor_latent_index = list(self.actor.in_keys).index(("next", "latent"))
+            self._actor_out = [k[1:] for k in self.actor.out_keys]
+
+    def transition(self, tensordict: TensorDictBase, action: torch.Tensor | None = None) -> TensorDict:
+        """The state at t+1 (what `forward` writes under "next") as a new TensorDict, from the state at t and
+        a_t (`action`, default: the tensordict's "action"). The rollout's and the env's hot path."""
+        get = tensordict.get
+        action = get("action") if action is None else action
+        inputs = [get(k) for k in self._generator_in]
+        inputs[self._action_index] = action.detach() if self.isolate_actor else action
+        nxt: dict = {}
+        for key, value in zip(self._generator_out, self.generator.module(*inputs)):
+            _put(nxt, key, value)
+        nxt["flow"] = nxt["frame"] - get("frame")
+        nxt["held_action"] = get("held_action")
+        if self.actor is not None:
+            latent = nxt["latent"].detach() if self.isolate_actor else nxt["latent"]
+            inputs = [get(k) if k in self._actor_in else None for k in self.actor.in_keys]
+            inputs[self._actor_action_index], inputs[self._actor_latent_index] = action, latent
+            for key, value in zip(self._actor_out, self.actor.module(*inputs)):
+                _put(nxt, key, value)
+        return TensorDict(nxt, batch_size=tensordict.batch_size, device=tensordict.device)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
-        frame = tensordict.get("frame")
-        work = tensordict.select(*self._generator_in)
-        if self.isolate_actor:
-            work.set("action", action.detach())
-        self.generator(work)
-        nxt = work.get("next")
-        nxt.set("flow", nxt.get("frame") - frame)
-        nxt.set("held_action", tensordict.get("held_action"))
-        if self.actor is not None:
-            latent = nxt.get("latent")
-            actor_td = tensordict.select(*self._actor_in)
-            actor_td.set(("next", "latent"), latent.detach() if self.isolate_actor else latent)
-            self.actor(actor_td)
-            actor_next = actor_td.get("next")
-            nxt.set("action_pred", actor_next.get("action_pred"))
-            nxt.set("actor", actor_next.get("actor"))
-        tensordict.update({"next": nxt})
+        nxt = self.transition(tensordict)
+        if "next" in tensordict.keys():
+            tensordict.update({"next": nxt})
+        else:
+            tensordict.set("next", nxt)
         return tensordict
+
+
+def _put(tree: dict, key: tuple, value: torch.Tensor) -> None:
+    """tree[key[0]][key[1]]... = value, creating the nested dicts on the way."""
+    for k in key[:-1]:
+        tree = tree.setdefault(k, {})
+    tree[key[-1]] = value
