@@ -59,3 +59,44 @@ def test_bf16_autocast_loss_is_within_bf16_rounding():
     loss_bf16, grads = _loss_and_grads(nhwc, window, autocast=torch.bfloat16)
     assert abs(loss_bf16.item() - loss_fp32.item()) < 0.02 * abs(loss_fp32.item())  # bf16: 8 mantissa bits
     assert all(torch.isfinite(g).all() for g in grads.values())
+
+
+def _reference_closed_loop(model, context, horizon):
+    """Closed-loop frames and actions with direct generator.step / actor.step calls: no TensorDict at all."""
+    frames, flows, actions = context["frame"], context["flow"], context["action"]
+    gen, act = model.generator.init_state(frames.shape[0]), model.actor.init_state(frames.shape[0])
+    for t in range(frames.shape[1] - 1):
+        gen = model.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
+        act = model.actor.observe(actions[:, t], act)
+    frame, flow, action = frames[:, -1], flows[:, -1], actions[:, -1]
+    out_frames, out_actions = [], []
+    for _ in range(horizon):
+        out_actions.append(action)
+        x_next, latent, gen = model.generator.step(frame, flow, action, gen)
+        action, act = model.actor.step(action, latent, act)
+        frame, flow = x_next, x_next - frame
+        out_frames.append(x_next)
+    return torch.stack(out_frames, 1), torch.stack(out_actions[1:] + [action], 1)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_rollout_fast_path_equals_plain_network_calls(channels_last):
+    """The rollout's step (WorldModelStep.transition: keys resolved once, per-key stacking) gives the frames
+    and actions of direct network calls, in either layout, and its TensorDictModule forward the same state."""
+    plain, nhwc = _models()
+    model = (nhwc if channels_last else plain).eval()
+    context = _window()[:, :4]
+    with torch.inference_mode():
+        frames, actions = _reference_closed_loop(plain.eval(), context, 5)
+        out = model.rollout(context, 5)
+        torch.testing.assert_close(out["frame"], frames, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(out["action_pred"], actions, rtol=1e-5, atol=1e-5)
+        # forward (what the env runs) writes under "next" what transition returns
+        state = model.init_state(context)
+        td = state.clone().set("action", state["action_pred"])
+        nxt = model.step_module()(td)["next"]
+        direct = model.step_module().transition(state, state["action_pred"])
+        assert set(nxt.keys(True, True)) == set(direct.keys(True, True)) == set(model.state_keys)
+        for key in model.state_keys:
+            torch.testing.assert_close(nxt[key], direct[key], rtol=0, atol=0)
+        torch.testing.assert_close(direct["frame"], out["frame"][:, 1], rtol=0, atol=0)

@@ -1,0 +1,303 @@
+"""Imagination speed: closed-loop rollouts of the cpu-preset ACVG, frames per second and batch-1 latency.
+
+    python benchmarks/bench_imagination.py [--threads 1] [--repeats 15] [--batches 1 16 64] [--compile] [--write]
+    python benchmarks/bench_imagination.py --quick          # few repeats, a smoke run
+
+The model is `build_world_model("acvg", 64, 2, **cpu preset model.kwargs)` (configs/preset/cpu.yaml), in
+eval mode; each measurement is `model.rollout(context, 20)` from a K=5 context (frame, flow, action
+[B, 5, ...]) under `torch.inference_mode`: the last context step and 19 more, 20 predicted frames. Medians
+over repeats (interleaved per batch size) after warm-up, spread = max - min.
+
+Two tables:
+- speed: predicted frames/s (B * 20 / rollout time) at batch 1, 16 and 64 and the batch-1 latency, for
+  fp32 vs bf16 autocast and NCHW vs channels_last;
+- levers at batch 1, each against the path the library runs (fp32, channels_last), measured in the same
+  process: the former per-step TensorDictModule path, plain tensor calls, every convolution routed to oneDNN
+  (PyTorch's heuristic sends batch-1 3x3 convolutions of <= 20480 input values to its im2col kernel),
+  flush-denormal, a second thread, and (`--compile`) torch.compile with inductor's freezing.
+
+Every variant's frames are compared with the fp32 NCHW rollout (max |difference| in the tables).
+`--write` replaces the "Imagination" section of benchmarks/results.md and writes results_imagination.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import json
+import os
+import re
+import statistics
+import sys
+import time
+import types
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+from acvg_rl.data.transforms import flow_maps  # noqa: E402
+from acvg_rl.world_model import ACVGWorldModel, build_world_model  # noqa: E402
+from machine import machine_header  # noqa: E402
+
+CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
+K, T, SIZE = 5, 20, 64
+SECTION = "## Imagination (bench_imagination.py)"
+TARGET_MS = 50.0
+VARIANTS = {"fp32": (None, False), "fp32+cl": (None, True), "bf16": (torch.bfloat16, False),
+            "bf16+cl": (torch.bfloat16, True)}
+
+
+def make_model(channels_last: bool) -> ACVGWorldModel:
+    torch.manual_seed(0)
+    wm = build_world_model("acvg", SIZE, 2, **OmegaConf.to_container(CPU_PRESET.model.kwargs)).eval()
+    with torch.no_grad():  # a trained-looking warp head (it starts at zero: copy-last), so the warp does work
+        wm.generator.decoder.head.weight.normal_(0, 0.02)
+    return wm.to(memory_format=torch.channels_last) if channels_last else wm
+
+
+def make_context(batch: int) -> TensorDict:
+    g = torch.Generator().manual_seed(batch)
+    frames = torch.rand(batch, K, 3, SIZE, SIZE, generator=g) * 2 - 1
+    return TensorDict(frame=frames, flow=flow_maps(frames), action=torch.rand(batch, K, 2, generator=g) * 2 - 1,
+                      batch_size=[batch, K])
+
+
+def tdm_rollout(wm: ACVGWorldModel, context: TensorDict, horizon: int) -> torch.Tensor:
+    """The former per-step path (before WorldModelStep.transition): copy the state, set the action, run the
+    generator's and the actor's TensorDictModules on selected sub-tensordicts, select the next state, and
+    stack per-step TensorDicts. Closed loop; frames [B, T, 3, H, W]."""
+    step = wm.step_module()
+    state = wm.init_state(context)
+    outputs = [state.select(*wm._prediction_keys())]
+    for _ in range(horizon - 1):
+        td = state.copy()
+        td.set("action", state.get("action_pred"))
+        work = td.select(*step._generator_in)
+        step.generator(work)
+        nxt = work.get("next")
+        nxt.set("flow", nxt.get("frame") - td.get("frame"))
+        nxt.set("held_action", td.get("held_action"))
+        actor_td = td.select(*step._actor_in)
+        actor_td.set(("next", "latent"), nxt.get("latent"))
+        step.actor(actor_td)
+        nxt.set("action_pred", actor_td.get(("next", "action_pred")))
+        nxt.set("actor", actor_td.get(("next", "actor")))
+        td.update({"next": nxt})
+        state = td.get("next").select(*wm.state_keys)
+        outputs.append(state.select(*wm._prediction_keys()))
+    return torch.stack(outputs, 1)["frame"]
+
+
+def plain_rollout(wm: ACVGWorldModel, context: TensorDict, horizon: int) -> torch.Tensor:
+    """Closed-loop frames [B, T, 3, H, W] with direct generator.step / actor.step tensor calls (no TensorDict)."""
+    frames, flows, actions = context["frame"], context["flow"], context["action"]
+    b = frames.shape[0]
+    gen, act = wm.generator.init_state(b, frames.device), wm.actor.init_state(b, frames.device)
+    for t in range(frames.shape[1] - 1):
+        gen = wm.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
+        act = wm.actor.observe(actions[:, t], act)
+    frame, flow, action = frames[:, -1], flows[:, -1], actions[:, -1]
+    out = []
+    for _ in range(horizon):
+        x_next, latent, gen = wm.generator.step(frame, flow, action, gen)
+        action, act = wm.actor.step(action, latent, act)
+        frame, flow = x_next, x_next - frame
+        out.append(x_next)
+    return torch.stack(out, 1)
+
+
+def route_convs_to_onednn(wm: ACVGWorldModel) -> ACVGWorldModel:
+    """A copy whose every Conv2d calls torch.mkldnn_convolution directly (inference only)."""
+    wm = copy.deepcopy(wm)
+
+    def forward(self, x):
+        return torch.mkldnn_convolution(x, self.weight, self.bias, self.padding, self.stride, self.dilation, self.groups)
+    for m in wm.modules():
+        if isinstance(m, torch.nn.Conv2d):
+            m.forward = types.MethodType(forward, m)
+    return wm
+
+
+def compiled(wm: ACVGWorldModel) -> ACVGWorldModel:
+    """A copy whose generator and actor forwards are torch.compile'd (inductor, freezing: weights folded in)."""
+    import torch._inductor.config as inductor_config
+    inductor_config.freezing = True
+    wm = copy.deepcopy(wm)
+    wm.generator.forward = torch.compile(wm.generator.forward, dynamic=False)
+    wm.actor.forward = torch.compile(wm.actor.forward, dynamic=False)
+    return wm
+
+
+def autocast(dtype):
+    return torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext()
+
+
+def time_paths(paths: dict, repeats: int, warmup: int = 2) -> dict:
+    """{name: fn} -> {name: (median s, spread s)}, interleaved."""
+    times = {name: [] for name in paths}
+    for _ in range(warmup):
+        for fn in paths.values():
+            fn()
+    for _ in range(repeats):
+        for name, fn in paths.items():
+            tic = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - tic)
+    return {name: (statistics.median(ts), max(ts) - min(ts)) for name, ts in times.items()}
+
+
+def max_diff(a: torch.Tensor, b: torch.Tensor) -> float:
+    return (a.float() - b.float()).abs().max().item()
+
+
+def measure_speed(args) -> list[dict]:
+    models = {cl: make_model(cl) for cl in (False, True)}
+    rows = []
+    for batch in args.batches:
+        ctx = make_context(batch)
+        ref = models[False].rollout(ctx, T)["frame"]
+        paths, diffs = {}, {}
+        for name, (dtype, cl) in VARIANTS.items():
+            def fn(wm=models[cl], dtype=dtype):
+                with autocast(dtype):
+                    return wm.rollout(ctx, T)["frame"]
+            paths[name] = fn
+            diffs[name] = max_diff(fn(), ref)
+        repeats = args.repeats if batch <= 16 else max(3, args.repeats // 3)
+        for name, (median, spread) in time_paths(paths, repeats, warmup=1 if batch > 16 else 2).items():
+            rows.append(dict(batch=batch, variant=name, ms=1e3 * median, spread_ms=1e3 * spread,
+                             frames_per_s=batch * T / median, max_diff=diffs[name], repeats=repeats))
+            print(f"batch {batch:3d} {name:8s} {1e3 * median:8.1f} ms (spread {1e3 * spread:.1f}) "
+                  f"{batch * T / median:8.1f} frames/s  max|diff| {diffs[name]:.1e}", flush=True)
+    return rows
+
+
+def measure_levers(args) -> list[dict]:
+    base_nchw, base = make_model(False), make_model(True)
+    ctx = make_context(1)
+    ref = base_nchw.rollout(ctx, T)["frame"]
+    onednn = route_convs_to_onednn(base)
+    paths = {
+        "library": lambda: base.rollout(ctx, T)["frame"],
+        "tdm": lambda: tdm_rollout(base, ctx, T),
+        "plain": lambda: plain_rollout(base, ctx, T),
+        "nchw": lambda: base_nchw.rollout(ctx, T)["frame"],
+        "onednn": lambda: onednn.rollout(ctx, T)["frame"],
+    }
+    if args.compile:
+        fast = compiled(base)
+        tic = time.perf_counter()
+        fast.rollout(ctx, T)
+        print(f"torch.compile: {time.perf_counter() - tic:.0f} s to compile", flush=True)
+        paths["compile"] = lambda: fast.rollout(ctx, T)["frame"]
+    diffs = {name: max_diff(fn(), ref) for name, fn in paths.items()}
+    timed = time_paths(paths, args.repeats)
+    # Levers that change process-wide settings: measured right after, against the library path again.
+    threads = torch.get_num_threads()
+    for name, setup, undo in (("denormal", lambda: torch.set_flush_denormal(True), lambda: torch.set_flush_denormal(False)),
+                              ("threads", lambda: torch.set_num_threads(threads + 1), lambda: torch.set_num_threads(threads))):
+        if name == "threads" and (args.quick or (os.cpu_count() or 1) <= threads):
+            continue  # a second thread on a machine whose other cores are busy waits on them: seconds per rollout
+        setup()
+        diffs[name] = max_diff(base.rollout(ctx, T)["frame"], ref)
+        timed[name] = time_paths({name: paths["library"]}, args.repeats)[name]
+        undo()
+        timed[f"library_after_{name}"] = time_paths({"x": paths["library"]}, args.repeats)["x"]
+    labels = {
+        "library": "**the library** (`rollout`, fp32, channels_last): `WorldModelStep.transition`, keys resolved once",
+        "tdm": "former per-step path: state copy + TensorDictModule calls + select + TensorDict stack",
+        "plain": "plain tensor calls (`generator.step` / `actor.step`, no TensorDict at all)",
+        "nchw": "NCHW instead of channels_last",
+        "onednn": "every conv routed to oneDNN (`torch.mkldnn_convolution`, no im2col fallback)",
+        "compile": "`torch.compile` (inductor, freezing) of the generator and actor forwards",
+        "denormal": "`torch.set_flush_denormal(True)`",
+        "threads": f"{threads + 1} threads instead of {threads}",
+    }
+    rows = []
+    for name, label in labels.items():
+        if name not in timed:
+            continue
+        against = timed.get(f"library_after_{name}", timed["library"])[0]
+        median, spread = timed[name]
+        rows.append(dict(lever=name, label=label, ms=1e3 * median, spread_ms=1e3 * spread,
+                         speedup=against / median, library_ms=1e3 * against, max_diff=diffs[name]))
+        print(f"lever {name:9s} {1e3 * median:7.1f} ms (spread {1e3 * spread:.1f})  x{against / median:.2f} "
+              f"vs {1e3 * against:.1f}  max|diff| {diffs[name]:.1e}", flush=True)
+    return rows
+
+
+def report(args, speed: list[dict], levers: list[dict], header: str) -> str:
+    b1 = {r["variant"]: r for r in speed if r["batch"] == 1}
+    best = min(b1.values(), key=lambda r: r["ms"]) if b1 else None
+    lines = [SECTION, "",
+             f"{header}. `rollout(context, {T})` (closed loop, K={K} context frames, {T} predicted) of the "
+             f"cpu-preset ACVG at {SIZE}x{SIZE}, `torch.inference_mode`, {args.threads} thread(s); median of "
+             f"{args.repeats} interleaved repeats after warm-up (batch 64: a third of them), spread = max - min. "
+             "max |diff|: largest difference of the predicted frames from the fp32 NCHW rollout.", "",
+             "| batch | variant | ms / 20-frame rollout | spread | frames / s | max \\|diff\\| |",
+             "|---:|---|---:|---:|---:|---:|"]
+    lines += [f"| {r['batch']} | {r['variant']} | {r['ms']:.1f} | {r['spread_ms']:.1f} | {r['frames_per_s']:.0f} | "
+              f"{r['max_diff']:.1e} |" for r in speed]
+    if best is not None:
+        ok = "meets" if best["ms"] < TARGET_MS else "misses"
+        lines += ["", f"**Batch-1 latency of a 20-frame prediction: {best['ms']:.1f} ms ({best['variant']})**; the "
+                  f"issue's target is under {TARGET_MS:.0f} ms: it {ok} it."]
+    if levers:
+        lines += ["", f"Levers at batch 1 (each against the library path measured in the same run; "
+                  f"{args.repeats} interleaved repeats):", "",
+                  "| lever | ms / rollout | spread | speed-up vs the library path | max \\|diff\\| |",
+                  "|---|---:|---:|---:|---:|"]
+        lines += [f"| {r['label']} | {r['ms']:.1f} | {r['spread_ms']:.1f} | {r['speedup']:.2f}x | {r['max_diff']:.1e} |"
+                  for r in levers]
+    lines += ["", "Reproduce: `python benchmarks/bench_imagination.py --write` (all benchmarks: "
+              "`python benchmarks/run_all.py`)", ""]
+    return "\n".join(lines)
+
+
+def write_section(text: str, path: Path) -> None:
+    body = path.read_text() if path.exists() else "# Benchmark results\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    text = text.rstrip("\n") + "\n"
+    if pattern.search(body):
+        body = pattern.sub(lambda m: text + ("\n" if m.end() < len(body) else ""), body)
+    else:
+        body = body.rstrip("\n") + "\n\n" + text
+    path.write_text(body)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=15)
+    p.add_argument("--batches", nargs="+", type=int, default=[1, 16, 64])
+    p.add_argument("--compile", action="store_true", help="also measure torch.compile (tens of seconds to compile)")
+    p.add_argument("--no-levers", action="store_true", help="only the speed table")
+    p.add_argument("--quick", action="store_true", help="3 repeats and no thread lever: a smoke run")
+    p.add_argument("--write", action="store_true", help="update results.md and write results_imagination.json")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.repeats = 3
+    torch.set_num_threads(args.threads)
+    header = machine_header(args.threads)
+    with torch.inference_mode():
+        speed = measure_speed(args)
+        levers = [] if args.no_levers else measure_levers(args)
+    text = report(args, speed, levers, header + (" (--quick: few repeats)" if args.quick else ""))
+    print(text)
+    result = {"header": header, "quick": args.quick, "threads": args.threads, "repeats": args.repeats,
+              "speed": speed, "levers": levers}
+    if args.write:
+        write_section(text, HERE / "results.md")
+        (HERE / "results_imagination.json").write_text(json.dumps(result, indent=1))
+        print(f"wrote {SECTION!r} of {HERE / 'results.md'} and results_imagination.json")
+    return result
+
+
+if __name__ == "__main__":
+    main()
