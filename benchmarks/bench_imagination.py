@@ -279,6 +279,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--compile", action="store_true", help="also measure torch.compile (tens of seconds to compile)")
     p.add_argument("--no-levers", action="store_true", help="only the speed table")
     p.add_argument("--quick", action="store_true", help="3 repeats and no thread lever: a smoke run")
+    p.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts results.md and the JSON")
     p.add_argument("--write", action="store_true", help="update results.md and write results_imagination.json")
     args = p.parse_args(argv)
     if args.quick:
@@ -293,9 +294,10 @@ def main(argv: list[str] | None = None) -> dict:
     result = {"header": header, "quick": args.quick, "threads": args.threads, "repeats": args.repeats,
               "speed": speed, "levers": levers}
     if args.write:
-        write_section(text, HERE / "results.md")
-        (HERE / "results_imagination.json").write_text(json.dumps(result, indent=1))
-        print(f"wrote {SECTION!r} of {HERE / 'results.md'} and results_imagination.json")
+        args.results_dir.mkdir(parents=True, exist_ok=True)
+        write_section(text, args.results_dir / "results.md")
+        (args.results_dir / "results_imagination.json").write_text(json.dumps(result, indent=1))
+        print(f"wrote {SECTION!r} of {args.results_dir / 'results.md'} and results_imagination.json")
     return result
 
 

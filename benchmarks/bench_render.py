@@ -9,6 +9,7 @@ Single process, one thread. Writes its section of benchmarks/results.md (unless 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import re
@@ -52,21 +53,23 @@ def _dataset(train: int, test: int, size: int) -> tuple[float, int]:
     return time.perf_counter() - start, frames
 
 
-def _write(lines: list[str]) -> None:
-    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
+def _write(lines: list[str], results: Path = RESULTS) -> None:
+    text = results.read_text() if results.exists() else "# Benchmark results\n"
     body = SECTION + "\n\n" + "\n".join(lines).rstrip() + "\n"
     match = re.search(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", text, flags=re.S | re.M)
     if match:
         text = text[:match.start()] + body + ("\n" if match.end() < len(text) else "") + text[match.end():]
     else:
         text = text.rstrip() + "\n\n" + body
-    RESULTS.write_text(text)
+    results.write_text(text)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2,000 + 400 frames; does not write results.md")
     parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument("--write", action="store_true", help="write results.md even with --quick")
+    parser.add_argument("--results-dir", type=Path, default=RESULTS.parent, help="where results.md and the JSON go")
     args = parser.parse_args()
     train, test = (2000, 400) if args.quick else (20000, 4000)
 
@@ -76,9 +79,10 @@ def main() -> None:
     seconds, frames = _dataset(train, test, 64)
     print(f"default dataset ({train:,} train + {test:,} test frames, 64x64, render + controller): "
           f"{seconds:.1f} s, {frames / seconds:,.0f} frames/s")
-    if args.quick or args.no_write:
+    if args.no_write or (args.quick and not args.write):
         return
     cpu = platform.processor() or platform.machine()
+    args.results_dir.mkdir(parents=True, exist_ok=True)
     _write([
         "Building the synthetic default dataset: `record_default_dataset()` (EgoCorridor, 500-frame episodes, a "
         "fresh floor plan each, 3 pedestrians, the scripted controller), single process, one thread.",
@@ -89,7 +93,7 @@ def main() -> None:
         f"| {frames / seconds:,.0f} | **{seconds:.1f} s** |",
         *(f"| camera render only, {s}x{s} | {fps:,.0f} | |" for s, fps in render.items()),
         "",
-        f"Measured {date.today().isoformat()}, {cpu}, {os.cpu_count()} logical CPUs shared with other jobs, "
+        f"Measured {date.today().isoformat()}{' (--quick: a smaller dataset)' if args.quick else ''}, {cpu}, {os.cpu_count()} logical CPUs shared with other jobs, "
         f"Python {platform.python_version()}, NumPy {np.__version__}.",
         "",
         "Reproduce:",
@@ -97,8 +101,11 @@ def main() -> None:
         "```",
         "python benchmarks/bench_render.py",
         "```",
-    ])
-    print(f"wrote the section {SECTION!r} of {RESULTS}")
+    ], args.results_dir / "results.md")
+    (args.results_dir / "results_render.json").write_text(json.dumps(
+        {"quick": args.quick, "train_frames": train, "test_frames": test, "dataset_s": seconds,
+         "dataset_frames_per_s": frames / seconds, "render_frames_per_s": render}, indent=1))
+    print(f"wrote the section {SECTION!r} of {args.results_dir / 'results.md'} and results_render.json")
 
 
 if __name__ == "__main__":

@@ -115,6 +115,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--write", action="store_true")
+    parser.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts results.md and the JSON")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.set_flush_denormal(True)
@@ -152,13 +153,14 @@ def main() -> None:
     lines += ["", "Reproduce: `python benchmarks/bench_training_step.py --write`", ""]
     print("\n".join(lines))
     if args.write:
-        results = HERE / "results.md"
+        args.results_dir.mkdir(parents=True, exist_ok=True)
+        results = args.results_dir / "results.md"
         text = results.read_text() if results.exists() else "# Benchmark results\n"
         section = "\n".join(lines)
         pattern = re.compile(r"## Training step \(bench_training_step\.py\).*?(?=\n## |\Z)", re.S)
         text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
         results.write_text(text)
-        (HERE / "results_training_step.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
+        (args.results_dir / "results_training_step.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ section of benchmarks/results.md.
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import re
 import statistics
@@ -107,16 +108,21 @@ def main(argv=None) -> dict:
     p.add_argument("--horizon", type=int, default=20)
     p.add_argument("--repeats", type=int, default=15)
     p.add_argument("--write", action="store_true")
+    p.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts results.md and the JSON")
     args = p.parse_args(argv)
     result = measure(args)
     text = table(result, args)
     print(text)
     if args.write:
-        path = HERE / "results.md"
-        body = path.read_text()
+        args.results_dir.mkdir(parents=True, exist_ok=True)
+        path = args.results_dir / "results.md"
+        body = path.read_text() if path.exists() else "# Benchmark results\n"
         pattern = re.compile(rf"## {re.escape(SECTION)}.*?(?=\n## |\Z)", re.S)
         body = pattern.sub(text.rstrip("\n") + "\n", body) if pattern.search(body) else body.rstrip("\n") + "\n\n" + text
         path.write_text(body)
+        (args.results_dir / "results_world_model_step.json").write_text(json.dumps(
+            {"batch": args.batch, "size": args.size, "horizon": args.horizon, "repeats": args.repeats, **result},
+            indent=1))
     return result
 
 

@@ -100,3 +100,29 @@ def test_rollout_fast_path_equals_plain_network_calls(channels_last):
         for key in model.state_keys:
             torch.testing.assert_close(nxt[key], direct[key], rtol=0, atol=0)
         torch.testing.assert_close(direct["frame"], out["frame"][:, 1], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_action_head_equals_the_weighted_sum_of_its_maps(channels_last):
+    """Decoder._action_head (weights combined per sample, one batched matmul) = the head conv's (1 + m) map
+    groups summed with weights (1, a_1, .., a_m), values and gradients, in either layout."""
+    from acvg_rl.models.blocks import Decoder
+
+    torch.manual_seed(1)
+    dec = Decoder(16, (4, 8), 3, output_mode="warp", action_dim=2)
+    with torch.no_grad():
+        dec.head.weight.normal_(0, 0.5)
+        dec.head.bias.normal_(0, 0.5)
+    z = torch.randn(3, 4 + 3, 8, 8)
+    action = torch.randn(3, 2, requires_grad=True)
+    if channels_last:
+        dec, z = dec.to(memory_format=torch.channels_last), z.contiguous(memory_format=torch.channels_last)
+    maps = dec.head(z).reshape(3, 3, dec.head_out, 8, 8)  # [B, 1 + m, head_out, H, W]
+    coeff = torch.cat([torch.ones(3, 1), action], dim=1)
+    reference = (maps * coeff[:, :, None, None, None]).sum(1)
+    fast = dec._action_head(z, action)
+    torch.testing.assert_close(fast, reference, rtol=1e-5, atol=1e-5)
+    grads_ref = torch.autograd.grad(reference.square().sum(), [action, dec.head.weight, dec.head.bias])
+    grads_fast = torch.autograd.grad(fast.square().sum(), [action, dec.head.weight, dec.head.bias])
+    for a, b in zip(grads_fast, grads_ref):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)

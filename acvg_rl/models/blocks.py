@@ -175,17 +175,31 @@ class Decoder(nn.Module):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = up(x) + skip
         x = self.refine(x)
-        out = self.head(torch.cat([x, frame], dim=1))
-        if self.action_dim:
-            b, _, h, w = out.shape
-            maps = out.reshape(b, 1 + self.action_dim, self.head_out, h, w)
-            coeff = torch.cat([torch.ones_like(action[:, :1]), action], dim=1).to(maps.dtype)
-            out = (maps * coeff[:, :, None, None, None]).sum(1)
+        features = torch.cat([x, frame], dim=1)
+        out = self._action_head(features, action) if self.action_dim else self.head(features)
         if self.output_mode == "residual":
             return (frame + out).clamp(-1.0, 1.0)
         if self.output_mode == "warp":
             return (warp(frame, out[:, :2]) + out[:, 2:]).clamp(-1.0, 1.0)
         return torch.tanh(out)
+
+    def _action_head(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """sum_k c_k (W_k z + b_k), c = (1, a_1, .., a_m), as one per-sample 1x1 conv (sum_k c_k W_k) z + sum_k c_k b_k.
+
+        Equal to running the head's (1 + m) * head_out maps and summing them weighted by c, but the weighted
+        sum over a [B, 1 + m, C, H, W] view was most of the head's time (10x at batch 16:
+        benchmarks/results.md, "Imagination"): here the weights are combined first, then one batched matmul."""
+        b, c, h, w = features.shape
+        k, o = 1 + self.action_dim, self.head_out
+        coeff = torch.cat([torch.ones_like(action[:, :1]), action], dim=1).to(features.dtype)
+        weight = torch.einsum("bk,koc->boc", coeff, self.head.weight.reshape(k, o, c).to(features.dtype))
+        bias = coeff @ self.head.bias.reshape(k, o).to(features.dtype)
+        if features.is_contiguous(memory_format=torch.channels_last) and not features.is_contiguous():
+            pixels = features.permute(0, 2, 3, 1).reshape(b, h * w, c)  # a view in NHWC
+            out = torch.baddbmm(bias[:, None, :], pixels, weight.transpose(1, 2))
+            return out.reshape(b, h, w, o).permute(0, 3, 1, 2)  # NCHW shape, NHWC memory
+        out = torch.baddbmm(bias[:, :, None], weight, features.reshape(b, c, h * w))
+        return out.reshape(b, o, h, w)
 
 
 def warp(image: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:

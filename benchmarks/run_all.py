@@ -1,0 +1,97 @@
+"""Run every benchmark of this folder with --write: benchmarks/results.md and a combined results.json.
+
+    python benchmarks/run_all.py                     # the full set (tens of minutes on a 2-core CPU)
+    python benchmarks/run_all.py --quick             # few repeats, small sizes: a smoke run, written to a
+                                                     # temporary folder (or --results-dir) unless --in-place
+    python benchmarks/run_all.py --only imagination sampling
+
+Each benchmark runs in its own process (its own thread settings, no memory carried over) and writes its
+section of results.md and its results_<name>.json; this script then puts the machine header and the
+command at the top of results.md and gathers every JSON into results.json. Run it on a quiet machine:
+other jobs on the same cores change every number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from machine import machine_header, machine_info  # noqa: E402
+
+#: name -> (script, full-run arguments, --quick arguments, its JSON file)
+BENCHMARKS = {
+    "training_step": ("bench_training_step.py", ["--sizes", "64", "128"],
+                      ["--models", "cpu", "--sizes", "64", "--phases", "generator", "--repeats", "1"],
+                      "results_training_step.json"),
+    "imagination": ("bench_imagination.py", ["--compile"], ["--quick"], "results_imagination.json"),
+    "sampling": ("bench_sampling.py", [], ["--quick"], "results_sampling.json"),
+    "world_model_step": ("bench_world_model_step.py", [], ["--repeats", "2", "--horizon", "5"],
+                         "results_world_model_step.json"),
+    "render": ("bench_render.py", [], ["--quick"], "results_render.json"),
+}
+TOP = "# Benchmark results"
+
+
+def write_top(results: Path, header: str, quick: bool) -> None:
+    """The machine header and the one command, between the title and the first section of results.md."""
+    body = results.read_text() if results.exists() else TOP + "\n"
+    rest = body[body.find("\n## "):] if "\n## " in body else ""
+    top = (f"{TOP}\n\nEvery section is written by its benchmark; all of them at once: `python benchmarks/run_all.py` "
+           f"(results.json gathers the numbers). Last `run_all`{' --quick (few repeats: not for comparison)' if quick else ''}: "
+           f"{header}.\n")
+    results.write_text(top + rest)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="few repeats and small sizes: checks that everything runs")
+    p.add_argument("--only", nargs="+", choices=list(BENCHMARKS), default=list(BENCHMARKS))
+    p.add_argument("--results-dir", type=Path, default=None,
+                   help="where results.md and the JSON files go (default: benchmarks/, or a temporary folder with --quick)")
+    p.add_argument("--in-place", action="store_true", help="with --quick: write into benchmarks/ anyway")
+    args = p.parse_args(argv)
+    if args.results_dir is None:
+        args.results_dir = Path(tempfile.mkdtemp(prefix="acvg_bench_")) if args.quick and not args.in_place else HERE
+    args.results_dir.mkdir(parents=True, exist_ok=True)
+    results = args.results_dir / "results.md"
+    if args.results_dir != HERE and not results.exists() and (HERE / "results.md").exists():
+        results.write_text((HERE / "results.md").read_text())  # start from the current page
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(HERE.parent), os.environ.get("PYTHONPATH")])))
+    combined = {"machine": machine_info(), "quick": args.quick, "benchmarks": {}}
+    failed = []
+    for name in args.only:
+        script, full, quick, json_name = BENCHMARKS[name]
+        command = [sys.executable, str(HERE / script), *(quick if args.quick else full), "--write",
+                   "--results-dir", str(args.results_dir)]
+        print(f"== {name}: {' '.join(command[1:])}", flush=True)
+        tic = time.perf_counter()
+        done = subprocess.run(command, env=env, cwd=HERE.parent, check=False)
+        seconds = time.perf_counter() - tic
+        print(f"== {name}: exit {done.returncode} after {seconds:.0f} s", flush=True)
+        entry = {"command": " ".join(["python", f"benchmarks/{script}", *command[2:]]), "seconds": seconds,
+                 "returncode": done.returncode}
+        path = args.results_dir / json_name
+        if done.returncode == 0 and path.exists():
+            entry["results"] = json.loads(path.read_text())
+        else:
+            failed.append(name)
+        combined["benchmarks"][name] = entry
+    header = machine_header(None)
+    header = re.sub(r", \d+ thread\(s\)", "", header)  # each benchmark states its own threads
+    write_top(results, header, args.quick)
+    (args.results_dir / "results.json").write_text(json.dumps(combined, indent=1))
+    print(f"wrote {results} and {args.results_dir / 'results.json'}" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
