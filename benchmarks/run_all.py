@@ -30,7 +30,7 @@ from machine import machine_header, machine_info  # noqa: E402
 #: name -> (script, full-run arguments, --quick arguments, its JSON file)
 BENCHMARKS = {
     "training_step": ("bench_training_step.py", ["--sizes", "64", "128"],
-                      ["--models", "cpu", "--sizes", "64", "--phases", "generator", "--repeats", "1"],
+                      ["--models", "cpu", "--sizes", "64", "--phases", "generator", "--repeats", "1", "--threads", "1"],
                       "results_training_step.json"),
     "imagination": ("bench_imagination.py", ["--compile"], ["--quick"], "results_imagination.json"),
     "sampling": ("bench_sampling.py", [], ["--quick"], "results_sampling.json"),

@@ -117,7 +117,8 @@ class ImaginationEnv(ModelBasedEnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         check_action(tensordict.get("action", None), tensordict.get("frame").shape[:-3], -self._action_bound,
                      self._action_bound)
-        nxt = self.world_model(tensordict.copy()).get("next").select(*self.model.state_keys)
+        # = self.world_model(tensordict)["next"] (the step module's forward), without copying the tensordict
+        nxt = self.world_model.transition(tensordict)
         frame = nxt.get("frame")
         batch = frame.shape[:-3]
         if self.reward_fn is None:
