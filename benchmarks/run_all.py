@@ -66,7 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.results_dir != HERE and not results.exists() and (HERE / "results.md").exists():
         results.write_text((HERE / "results.md").read_text())  # start from the current page
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(HERE.parent), os.environ.get("PYTHONPATH")])))
-    combined = {"machine": machine_info(), "quick": args.quick, "benchmarks": {}}
+    machine = machine_info()
+    machine.pop("threads")  # each benchmark states its own
+    combined = {"machine": machine, "quick": args.quick, "benchmarks": {}}
     failed = []
     for name in args.only:
         script, full, quick, json_name = BENCHMARKS[name]

@@ -188,7 +188,7 @@ class Decoder(nn.Module):
 
         Equal to running the head's (1 + m) * head_out maps and summing them weighted by c, but the weighted
         sum over a [B, 1 + m, C, H, W] view was most of the head's time (10x at batch 16:
-        benchmarks/results.md, "Imagination"): here the weights are combined first, then one batched matmul."""
+        benchmarks/results.md, "Imagination levers"): here the weights are combined first, then one batched matmul."""
         b, c, h, w = features.shape
         k, o = 1 + self.action_dim, self.head_out
         coeff = torch.cat([torch.ones_like(action[:, :1]), action], dim=1).to(features.dtype)
