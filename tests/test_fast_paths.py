@@ -59,3 +59,70 @@ def test_bf16_autocast_loss_is_within_bf16_rounding():
     loss_bf16, grads = _loss_and_grads(nhwc, window, autocast=torch.bfloat16)
     assert abs(loss_bf16.item() - loss_fp32.item()) < 0.02 * abs(loss_fp32.item())  # bf16: 8 mantissa bits
     assert all(torch.isfinite(g).all() for g in grads.values())
+
+
+def _reference_closed_loop(model, context, horizon):
+    """Closed-loop frames and actions with direct generator.step / actor.step calls: no TensorDict at all."""
+    frames, flows, actions = context["frame"], context["flow"], context["action"]
+    gen, act = model.generator.init_state(frames.shape[0]), model.actor.init_state(frames.shape[0])
+    for t in range(frames.shape[1] - 1):
+        gen = model.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
+        act = model.actor.observe(actions[:, t], act)
+    frame, flow, action = frames[:, -1], flows[:, -1], actions[:, -1]
+    out_frames, out_actions = [], []
+    for _ in range(horizon):
+        out_actions.append(action)
+        x_next, latent, gen = model.generator.step(frame, flow, action, gen)
+        action, act = model.actor.step(action, latent, act)
+        frame, flow = x_next, x_next - frame
+        out_frames.append(x_next)
+    return torch.stack(out_frames, 1), torch.stack(out_actions[1:] + [action], 1)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_rollout_fast_path_equals_plain_network_calls(channels_last):
+    """The rollout's step (WorldModelStep.transition: keys resolved once, per-key stacking) gives the frames
+    and actions of direct network calls, in either layout, and its TensorDictModule forward the same state."""
+    plain, nhwc = _models()
+    model = (nhwc if channels_last else plain).eval()
+    context = _window()[:, :4]
+    with torch.inference_mode():
+        frames, actions = _reference_closed_loop(plain.eval(), context, 5)
+        out = model.rollout(context, 5)
+        torch.testing.assert_close(out["frame"], frames, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(out["action_pred"], actions, rtol=1e-5, atol=1e-5)
+        # forward (what the env runs) writes under "next" what transition returns
+        state = model.init_state(context)
+        td = state.clone().set("action", state["action_pred"])
+        nxt = model.step_module()(td)["next"]
+        direct = model.step_module().transition(state, state["action_pred"])
+        assert set(nxt.keys(True, True)) == set(direct.keys(True, True)) == set(model.state_keys)
+        for key in model.state_keys:
+            torch.testing.assert_close(nxt[key], direct[key], rtol=0, atol=0)
+        torch.testing.assert_close(direct["frame"], out["frame"][:, 1], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_action_head_equals_the_weighted_sum_of_its_maps(channels_last):
+    """Decoder._action_head (weights combined per sample, one batched matmul) = the head conv's (1 + m) map
+    groups summed with weights (1, a_1, .., a_m), values and gradients, in either layout."""
+    from acvg_rl.models.blocks import Decoder
+
+    torch.manual_seed(1)
+    dec = Decoder(16, (4, 8), 3, output_mode="warp", action_dim=2)
+    with torch.no_grad():
+        dec.head.weight.normal_(0, 0.5)
+        dec.head.bias.normal_(0, 0.5)
+    z = torch.randn(3, 4 + 3, 8, 8)
+    action = torch.randn(3, 2, requires_grad=True)
+    if channels_last:
+        dec, z = dec.to(memory_format=torch.channels_last), z.contiguous(memory_format=torch.channels_last)
+    maps = dec.head(z).reshape(3, 3, dec.head_out, 8, 8)  # [B, 1 + m, head_out, H, W]
+    coeff = torch.cat([torch.ones(3, 1), action], dim=1)
+    reference = (maps * coeff[:, :, None, None, None]).sum(1)
+    fast = dec._action_head(z, action)
+    torch.testing.assert_close(fast, reference, rtol=1e-5, atol=1e-5)
+    grads_ref = torch.autograd.grad(reference.square().sum(), [action, dec.head.weight, dec.head.bias])
+    grads_fast = torch.autograd.grad(fast.square().sum(), [action, dec.head.weight, dec.head.bias])
+    for a, b in zip(grads_fast, grads_ref):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
