@@ -9,6 +9,9 @@
 # - the generator is trained on the true future actions (teacher forcing) in phase 1, and on a mix of true
 #   and actor actions in phase 3, so that actions carry information while it learns;
 # - losses averaged over the horizon (the official code's means), gradients clipped, a cosine schedule;
+# - the generator reads its actions standardized by the training actions' mean and std (an uncentred forward
+#   velocity makes the action terms nearly collinear with the action-free ones: the oracle gap of 300
+#   generator steps rose from 0.96 / 0.52 dB to 1.45 / 1.33 dB over two seeds);
 # - the actor predicts the change of the action: it starts by holding a_t.
 model:
   kwargs:
@@ -18,6 +21,7 @@ model:
     activation: leaky_relu
     output_mode: warp
     action_head: true
+    action_standardize: true
     actor_residual: true
 loss:
   reduction: mean

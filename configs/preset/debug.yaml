@@ -12,6 +12,7 @@ model:
     activation: leaky_relu
     output_mode: warp
     action_head: true
+    action_standardize: true
     actor_residual: true
 teacher_forcing: {generator: 1.0, dual: 0.5}
 loss:
