@@ -35,8 +35,9 @@ def train(run_dir: Path, seed: int, iterations: int, overrides: list[str]) -> No
     cmd = [sys.executable, str(ROOT / "recipes" / "train_acvg.py"), "model=acvg_fa", f"seed={seed}",
            f"phases.generator.iterations={iterations}", f"run_dir={run_dir}", "eval.enabled=false",
            "record.enabled=false", "num_threads=1", "health_every=0", *overrides]
-    subprocess.run(cmd, check=True, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"},
-                   stdout=subprocess.DEVNULL)
+    done = subprocess.run(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True)
+    if done.returncode:
+        raise SystemExit(f"error: training {run_dir} failed:\n{done.stderr[-2000:]}")
 
 
 def score(run_dir: Path, windows: int) -> dict[str, float]:
