@@ -1,0 +1,3 @@
+- runs=[runs/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
+- out=docs/results
+- num_threads=2
