@@ -33,11 +33,15 @@ def _curve(ax, r: dict[str, Any], key: str, label: str, **style) -> None:
         ax.fill_between(steps, ci[:, 0], ci[:, 1], color=line.get_color(), alpha=0.15, linewidth=0)
 
 
-def _panel(ax, results: dict[str, dict[str, Any]], metric: str) -> bool:
+#: action source -> line colour in the action-effect figure
+ACTION_SOURCE_COLORS = {"actor": "tab:blue", "held": "tab:orange", "oracle": "tab:green"}
+
+
+def _panel(ax, results: dict[str, dict[str, Any]], metric: str, colors: dict[str, str] | None = None) -> bool:
     drawn = False
     for name, r in results.items():
         if f"{metric}_per_step" in r:
-            _curve(ax, r, metric, name)
+            _curve(ax, r, metric, name, **({"color": colors[name]} if colors and name in colors else {}))
             drawn = True
     if metric == "action_mse":
         held = next((r for r in results.values() if "held_action_mse_per_step" in r), None)
@@ -92,7 +96,9 @@ def plot_action_effect(effect: dict[str, dict[str, Any]], path: str | Path) -> P
     for i, name in enumerate(rows):
         conds = effect[name]["conditions"]
         for ax, metric in zip(axes[i], metrics):
-            _panel(ax, {f"{name} {variant}": r for variant, r in conds.items()}, metric)
+            # one colour per action source in every panel, whichever sources a model has
+            _panel(ax, {f"{name} {variant}": r for variant, r in conds.items()}, metric,
+                   colors={f"{name} {v}": c for v, c in ACTION_SOURCE_COLORS.items()})
             share = effect[name]["metrics"][metric].get("share")
             gap = effect[name]["metrics"][metric]["gap"]
             title = f"{name}: oracle gap {gap:+.3g}"
