@@ -27,7 +27,6 @@ import contextlib
 import copy
 import json
 import os
-import re
 import statistics
 import sys
 import time
@@ -43,7 +42,9 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 from acvg_rl.data.transforms import flow_maps  # noqa: E402
 from acvg_rl.world_model import ACVGWorldModel, build_world_model  # noqa: E402
+from bench_world_model_step import plain_rollout  # noqa: E402
 from machine import machine_header  # noqa: E402
+from results_page import write_section  # noqa: E402
 
 CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
 K, T, SIZE = 5, 20, 64
@@ -92,24 +93,6 @@ def tdm_rollout(wm: ACVGWorldModel, context: TensorDict, horizon: int) -> torch.
         state = td.get("next").select(*wm.state_keys)
         outputs.append(state.select(*wm._prediction_keys()))
     return torch.stack(outputs, 1)["frame"]
-
-
-def plain_rollout(wm: ACVGWorldModel, context: TensorDict, horizon: int) -> torch.Tensor:
-    """Closed-loop frames [B, T, 3, H, W] with direct generator.step / actor.step tensor calls (no TensorDict)."""
-    frames, flows, actions = context["frame"], context["flow"], context["action"]
-    b = frames.shape[0]
-    gen, act = wm.generator.init_state(b, frames.device), wm.actor.init_state(b, frames.device)
-    for t in range(frames.shape[1] - 1):
-        gen = wm.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
-        act = wm.actor.observe(actions[:, t], act)
-    frame, flow, action = frames[:, -1], flows[:, -1], actions[:, -1]
-    out = []
-    for _ in range(horizon):
-        x_next, latent, gen = wm.generator.step(frame, flow, action, gen)
-        action, act = wm.actor.step(action, latent, act)
-        frame, flow = x_next, x_next - frame
-        out.append(x_next)
-    return torch.stack(out, 1)
 
 
 def route_convs_to_onednn(wm: ACVGWorldModel) -> ACVGWorldModel:
@@ -260,17 +243,6 @@ def report(args, speed: list[dict], levers: list[dict], header: str) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str, path: Path) -> None:
-    body = path.read_text() if path.exists() else "# Benchmark results\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    text = text.rstrip("\n") + "\n"
-    if pattern.search(body):
-        body = pattern.sub(lambda m: text + ("\n" if m.end() < len(body) else ""), body)
-    else:
-        body = body.rstrip("\n") + "\n\n" + text
-    path.write_text(body)
-
-
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=1)
@@ -295,7 +267,7 @@ def main(argv: list[str] | None = None) -> dict:
               "speed": speed, "levers": levers}
     if args.write:
         args.results_dir.mkdir(parents=True, exist_ok=True)
-        write_section(text, args.results_dir / "results.md")
+        write_section(args.results_dir / "results.md", text)
         (args.results_dir / "results_imagination.json").write_text(json.dumps(result, indent=1))
         print(f"wrote {SECTION!r} of {args.results_dir / 'results.md'} and results_imagination.json")
     return result

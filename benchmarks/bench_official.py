@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import resource
 import statistics
 import subprocess
@@ -92,6 +91,7 @@ def main() -> None:
         return
     sys.path.insert(0, str(HERE))
     from machine import machine_header, machine_info
+    from results_page import write_section
 
     rows = []
     for size in args.sizes:
@@ -120,12 +120,7 @@ def main() -> None:
     print("\n".join(lines))
     if args.write:
         out = Path(args.results_dir)
-        path = out / "results.md"
-        text = path.read_text() if path.exists() else "# Benchmark results\n"
-        section = "\n".join(lines)
-        pattern = re.compile(re.escape(SECTION) + r".*?(?=\n## |\Z)", re.S)
-        text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
-        path.write_text(text)
+        write_section(out / "results.md", "\n".join(lines))
         (out / "results_official.json").write_text(json.dumps({"machine": machine_info(args.threads), "rows": rows},
                                                              indent=1))
 

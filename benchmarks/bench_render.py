@@ -12,7 +12,6 @@ import argparse
 import json
 import os
 import platform
-import re
 import sys
 import time
 from datetime import date
@@ -25,6 +24,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acvg_rl.data.recorder import record_default_dataset  # noqa: E402
 from acvg_rl.envs import EgoCorridorEnv, ScriptedController  # noqa: E402
+from results_page import write_section  # noqa: E402
 
 SECTION = "## Rendering (bench_render.py)"
 RESULTS = Path(__file__).with_name("results.md")
@@ -54,14 +54,7 @@ def _dataset(train: int, test: int, size: int) -> tuple[float, int]:
 
 
 def _write(lines: list[str], results: Path = RESULTS) -> None:
-    text = results.read_text() if results.exists() else "# Benchmark results\n"
-    body = SECTION + "\n\n" + "\n".join(lines).rstrip() + "\n"
-    match = re.search(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", text, flags=re.S | re.M)
-    if match:
-        text = text[:match.start()] + body + ("\n" if match.end() < len(text) else "") + text[match.end():]
-    else:
-        text = text.rstrip() + "\n\n" + body
-    results.write_text(text)
+    write_section(results, SECTION + "\n\n" + "\n".join(lines))
 
 
 def main() -> None:

@@ -30,7 +30,6 @@ import argparse
 import json
 import logging
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -50,6 +49,7 @@ from acvg_rl.data.dataset import BuildOptions, build_dataset, load_storage, make
 from acvg_rl.data.episode import Episode  # noqa: E402
 from acvg_rl.data.transforms import WindowToModelInputs, flow_maps, frames_to_float  # noqa: E402
 from machine import machine_header  # noqa: E402
+from results_page import write_section  # noqa: E402
 
 RESULTS = HERE / "results.md"
 SECTION = "## Sampling (bench_sampling.py)"
@@ -296,18 +296,6 @@ def report(args, paths: dict, step: dict, scaling: list[dict], header: str) -> s
     return "\n".join(lines)
 
 
-def write_section(text: str, path: Path = RESULTS) -> None:
-    """Replace (or append) this benchmark's section of results.md, leaving the other sections alone."""
-    body = path.read_text() if path.exists() else "# Benchmark results\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    text = text.rstrip("\n") + "\n"
-    if pattern.search(body):
-        body = pattern.sub(lambda m: text + ("\n" if m.end() < len(body) else ""), body)
-    else:
-        body = body.rstrip("\n") + "\n\n" + text
-    path.write_text(body)
-
-
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--frames", type=int, default=4000, help="frames of the dataset for (a)-(c)")
@@ -354,7 +342,7 @@ def main(argv: list[str] | None = None) -> dict:
               "paths": paths, "step": step, "scaling": scaling}
     if args.write:
         args.results_dir.mkdir(parents=True, exist_ok=True)
-        write_section(text, args.results_dir / "results.md")
+        write_section(args.results_dir / "results.md", text)
         (args.results_dir / "results_sampling.json").write_text(json.dumps(result, indent=1))
         print(f"wrote {SECTION!r} of {args.results_dir / 'results.md'} and results_sampling.json")
     return result

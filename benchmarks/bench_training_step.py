@@ -18,7 +18,6 @@ import argparse
 import contextlib
 import json
 import platform
-import re
 import statistics
 import time
 from pathlib import Path
@@ -35,6 +34,7 @@ from acvg_rl.method.phases import PHASES, configure_trainable
 from acvg_rl.models.registry import build_discriminator
 from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import cpu_has_fast_bf16
+from results_page import write_section
 
 HERE = Path(__file__).resolve().parent
 CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
@@ -154,12 +154,7 @@ def main() -> None:
     print("\n".join(lines))
     if args.write:
         args.results_dir.mkdir(parents=True, exist_ok=True)
-        results = args.results_dir / "results.md"
-        text = results.read_text() if results.exists() else "# Benchmark results\n"
-        section = "\n".join(lines)
-        pattern = re.compile(r"## Training step \(bench_training_step\.py\).*?(?=\n## |\Z)", re.S)
-        text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
-        results.write_text(text)
+        write_section(args.results_dir / "results.md", "\n".join(lines))
         (args.results_dir / "results_training_step.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import re
 import statistics
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ from tensordict import TensorDict
 
 from acvg_rl.data.transforms import flow_maps
 from acvg_rl.world_model import ACVGWorldModel, build_world_model
+from results_page import write_section
 
 HERE = Path(__file__).resolve().parent
 CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
@@ -115,11 +115,7 @@ def main(argv=None) -> dict:
     print(text)
     if args.write:
         args.results_dir.mkdir(parents=True, exist_ok=True)
-        path = args.results_dir / "results.md"
-        body = path.read_text() if path.exists() else "# Benchmark results\n"
-        pattern = re.compile(rf"## {re.escape(SECTION)}.*?(?=\n## |\Z)", re.S)
-        body = pattern.sub(text.rstrip("\n") + "\n", body) if pattern.search(body) else body.rstrip("\n") + "\n\n" + text
-        path.write_text(body)
+        write_section(args.results_dir / "results.md", text)
         (args.results_dir / "results_world_model_step.json").write_text(json.dumps(
             {"batch": args.batch, "size": args.size, "horizon": args.horizon, "repeats": args.repeats, **result},
             indent=1))

@@ -15,13 +15,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import subprocess
 import sys
 from datetime import date
 from pathlib import Path
 
 import torch
+
+from results_page import write_section
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## bf16 quality parity (bf16_parity.py)"
@@ -93,12 +94,7 @@ def main() -> None:
               "Reproduce: `python benchmarks/bf16_parity.py --write` (trains 2 x 3 short runs, ~30 min on 2 cores)", ""]
     print("\n".join(lines))
     if args.write:
-        path = ROOT / "benchmarks" / "results.md"
-        text = path.read_text() if path.exists() else "# Benchmark results\n"
-        section = "\n".join(lines)
-        pattern = re.compile(re.escape(SECTION) + r".*?(?=\n## |\Z)", re.S)
-        text = pattern.sub(lambda _: section, text) if pattern.search(text) else text.rstrip() + "\n\n" + section
-        path.write_text(text)
+        write_section(ROOT / "benchmarks" / "results.md", "\n".join(lines))
 
 
 if __name__ == "__main__":
