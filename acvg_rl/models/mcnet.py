@@ -32,7 +32,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from acvg_rl.models.blocks import Combination, ConvEncoder, conv_act, init_conv_
@@ -56,12 +55,13 @@ def unpool_zero_filled(x: torch.Tensor) -> torch.Tensor:
     return out
 
 
-class VGGEncoder(nn.Module):
+class VGGEncoder(ConvEncoder):
     """MCNet's content encoder: stages of 3x3 conv + ReLU (CONTENT_CONVS per stage), each ending in a skip and
-    a 2x max-pool. forward(x) -> (bottleneck, skips fine to coarse), like `ConvEncoder`."""
+    a 2x max-pool. Only the stages differ from `ConvEncoder`, whose forward it uses."""
 
     def __init__(self, in_channels: int, widths: Sequence[int], convs_per_stage: Sequence[int] = CONTENT_CONVS) -> None:
-        super().__init__()
+        nn.Module.__init__(self)  # ConvEncoder's stages are one conv each: built here instead
+        self.widths = tuple(int(w) for w in widths)
         stages, c = [], in_channels
         for w, n in zip(widths, convs_per_stage):
             layers = []
@@ -71,14 +71,6 @@ class VGGEncoder(nn.Module):
             stages.append(nn.Sequential(*layers))
         self.stages = nn.ModuleList(stages)
         init_conv_(self)
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        skips = []
-        for stage in self.stages:
-            x = stage(x)
-            skips.append(x)
-            x = F.max_pool2d(x, 2)
-        return x, skips
 
 
 class ResidualSkips(nn.Module):
