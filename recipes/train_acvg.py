@@ -77,7 +77,7 @@ def train(cfg: DictConfig) -> None:
     model_kwargs = OmegaConf.to_container(cfg.model.kwargs, resolve=True)
     world_model = build_world_model(cfg.model.name, image_size, action_dim, **model_kwargs).to(device)
     if getattr(world_model.generator, "action_standardize", False):
-        world_model.generator.set_action_statistics(*action_statistics(dataset_dir))
+        world_model.generator.set_action_statistics(*action_statistics(buffer.storage))
     discriminator = None
     if cfg.loss.adversarial:
         disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator, resolve=True)

@@ -21,6 +21,7 @@ import acvg_rl.data.dataset as dataset_mod
 from acvg_rl.data.dataset import (
     METADATA_FILE,
     BuildOptions,
+    action_statistics,
     build_dataset,
     iter_windows,
     load_storage,
@@ -224,6 +225,15 @@ def test_row_storage_gathers_what_tensordict_indexing_gathers(built):
     assert torch.equal(storage.get(slice(2, 4))["frame"], rows["frame"][2:4])  # other indices: TensorStorage's path
     got["frame"].zero_()  # a gathered batch is the caller's: writing to it leaves the files alone
     assert rows["frame"][index].any()
+
+
+def test_action_statistics_of_a_split(built):
+    storage = load_storage(built, "train")
+    actions = storage.get(slice(None))["action"].double()
+    mean, std = action_statistics(storage)
+    torch.testing.assert_close(mean, actions.mean(0).float())
+    torch.testing.assert_close(std, actions.std(0).float())
+    assert mean.shape == (actions.shape[1],)
 
 
 def test_uint8_samples_become_the_same_model_inputs(built):

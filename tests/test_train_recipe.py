@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from acvg_rl.data.dataset import action_statistics, load_storage
 from synthetic import build_panning_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,6 +62,11 @@ def test_debug_run_writes_the_run_folder(dataset, tmp_path):
     assert "acvg action effect (PSNR)" in proc.stdout and "its actor wins" in proc.stdout
     state = torch.load(sorted((run / "checkpoints").glob("ckpt_*.pt"))[-1], weights_only=True)
     assert state["phase"] == "done"
+    # the debug preset standardizes actions: the saved generator carries the training split's statistics
+    mean, std = action_statistics(load_storage(dataset, "train"))
+    weights = torch.load(run / "model.pt", weights_only=True)["model"]
+    torch.testing.assert_close(weights["generator.action_mean"], mean)
+    torch.testing.assert_close(weights["generator.action_std"], std)
 
 
 def test_sigkill_mid_phase_then_resume_equals_uninterrupted(dataset, tmp_path):

@@ -368,9 +368,10 @@ def load_storage(root: str | Path, split: str) -> MemmapRowStorage:
     return MemmapRowStorage(rows)
 
 
-def action_statistics(root: str | Path, split: str = "train") -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-dimension mean and standard deviation of a split's (normalized) actions; std floored at 1e-3."""
-    actions = load_storage(root, split)._storage["action"].as_subclass(torch.Tensor).double()
+def action_statistics(storage: MemmapRowStorage) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-dimension mean and standard deviation of a split's (normalized) actions, from its storage
+    (`load_storage(root, split)`, or a replay buffer's `.storage`); std floored at 1e-3."""
+    actions = storage._storage["action"].as_subclass(torch.Tensor).double()
     return actions.mean(0).float(), actions.std(0).clamp_min(1e-3).float()
 
 
