@@ -43,6 +43,8 @@ def format_results(report: dict[str, Any]) -> list[str]:
         if "share" in psnr:
             s, (slo, shi) = psnr["share"], psnr["share_ci95"]
             text += f"; its actor wins {_f(100 * s, '.0f')}% [{_f(100 * slo, '.0f')}, {_f(100 * shi, '.0f')}] of that gap"
+            if lo <= 0:  # a share of a gap indistinguishable from 0 is a ratio of noise
+                text += " (the gap's interval reaches 0: this share means nothing)"
         lines.append(text)
     interval = report.get("ablations", {}).get("interval")
     if interval:
