@@ -55,30 +55,85 @@ def broadcast_buffers(module: nn.Module | None, info: DistInfo) -> None:
 BUCKET_BYTES = 25 * 2**20
 
 
-def average_gradients(parameters: list[nn.Parameter], info: DistInfo, bucket_bytes: int = BUCKET_BYTES) -> None:
-    """All-reduce and average the gradients in flattened buckets, so every replica takes the same step.
+class OverlappedGradientAverager:
+    """Averages gradients over the replicas while the backward pass still runs, as DistributedDataParallel does.
 
-    Every rank must hold gradients for the same parameters (it does: the replicas run the same graph)."""
-    if not info.enabled:
-        return
-    grads = [p.grad for p in parameters if p.grad is not None]
-    buckets: list[list[torch.Tensor]] = []
-    size = 0
-    for g in grads:
-        if not buckets or size + g.numel() * g.element_size() > bucket_bytes or buckets[-1][0].dtype != g.dtype \
-                or buckets[-1][0].device != g.device:
-            buckets.append([])
-            size = 0
-        buckets[-1].append(g)
-        size += g.numel() * g.element_size()
-    for bucket in buckets:
-        flat = torch.cat([g.reshape(-1) for g in bucket])
-        dist.all_reduce(flat, op=dist.ReduceOp.SUM)
-        flat.div_(info.world_size)
-        offset = 0
-        for g in bucket:
-            g.copy_(flat[offset:offset + g.numel()].view_as(g))
-            offset += g.numel()
+    The parameters are cut into flattened buckets of about `bucket_bytes`, in reverse order (the backward
+    pass reaches the last layers first). A hook on each parameter (`register_post_accumulate_grad_hook`,
+    which fires once a backward has summed all of that tensor's gradient) marks it ready; when a bucket is
+    complete its all_reduce starts asynchronously, so communication overlaps the rest of the backward.
+    `finish()` (before the optimizer step) starts the buckets whose parameters got no gradient hook (unused
+    this step), waits for all of them and writes the averages back. The replicas must hold gradients for the
+    same parameters (they run the same graph). `close()` removes the hooks. A no-op when running alone.
+    """
+
+    def __init__(self, parameters: list[nn.Parameter], info: DistInfo, bucket_bytes: int = BUCKET_BYTES) -> None:
+        self.info = info
+        self.buckets: list[list[nn.Parameter]] = []
+        self._bucket_of: dict[int, int] = {}
+        self._hooks = []
+        if not info.enabled:
+            return
+        size = 0
+        for p in reversed([p for p in parameters if p.requires_grad]):
+            nbytes = p.numel() * p.element_size()
+            last = self.buckets[-1][0] if self.buckets else None
+            if last is None or size + nbytes > bucket_bytes or last.dtype != p.dtype or last.device != p.device:
+                self.buckets.append([])
+                size = 0
+            self.buckets[-1].append(p)
+            size += nbytes
+            self._bucket_of[id(p)] = len(self.buckets) - 1
+            self._hooks.append(p.register_post_accumulate_grad_hook(self._on_ready))
+        self._reset()
+
+    def _reset(self) -> None:
+        self._ready = [0] * len(self.buckets)
+        self._launched: dict[int, tuple[torch.Tensor, list[nn.Parameter], object]] = {}
+        self._stale: set[int] = set()  # a bucket whose gradients changed after its all_reduce started
+
+    def _launch(self, b: int, async_op: bool) -> None:
+        present = [p for p in self.buckets[b] if p.grad is not None]
+        if not present:
+            return
+        flat = torch.cat([p.grad.reshape(-1) for p in present])
+        work = dist.all_reduce(flat, op=dist.ReduceOp.SUM, async_op=async_op)
+        self._launched[b] = (flat, present, work)
+
+    def _on_ready(self, p: nn.Parameter) -> None:
+        b = self._bucket_of[id(p)]
+        if b in self._launched:  # a second backward in the same step added to it
+            self._stale.add(b)
+            return
+        self._ready[b] += 1
+        if self._ready[b] == len(self.buckets[b]):
+            self._launch(b, async_op=True)
+
+    def finish(self) -> None:
+        """Wait for every bucket's all_reduce (starting the incomplete ones) and write the means back."""
+        if not self.info.enabled:
+            return
+        for b in range(len(self.buckets)):
+            if b not in self._launched:
+                self._launch(b, async_op=False)
+        for b in sorted(self._launched):
+            flat, present, work = self._launched[b]
+            if work is not None:
+                work.wait()
+            if b in self._stale:  # reduce what the gradients are now, not what they were at the launch
+                self._launch(b, async_op=False)
+                flat, present, _ = self._launched[b]
+            flat.div_(self.info.world_size)
+            offset = 0
+            for p in present:
+                p.grad.copy_(flat[offset:offset + p.numel()].view_as(p.grad))
+                offset += p.numel()
+        self._reset()
+
+    def close(self) -> None:
+        for h in self._hooks:
+            h.remove()
+        self._hooks = []
 
 
 def average_scalars(values: dict[str, float], info: DistInfo) -> dict[str, float]:

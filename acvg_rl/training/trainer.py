@@ -208,6 +208,10 @@ class Trainer:
         for opt in self.optimizers.values():
             for group in opt.param_groups:
                 group.setdefault("base_lr", group["lr"])
+        # One averager per optimizer: its all_reduces start while the backward pass still runs.
+        for averager in getattr(self, "_averagers", {}).values():
+            averager.close()
+        self._averagers = {name: D.OverlappedGradientAverager(ps, self.dist) for name, ps in params.items() if ps}
         return objective, params
 
     def train_step(self, objective: ACVGObjective, params: dict[str, list[nn.Parameter]]) -> dict[str, float]:
@@ -242,6 +246,8 @@ class Trainer:
         if adversarial and update_d:
             # Only its own loss moves the discriminator (loss_adversarial runs it on detached weights).
             losses["discriminator_loss"].backward()
+        for averager in self._averagers.values():
+            averager.finish()
         factor = lr_factor(self.step, c.steps[self.phase], c.lr_schedule, c.warmup_steps, c.lr_min_ratio)
         for name, opt in self.optimizers.items():
             if name == "discriminator" and not update_d:
@@ -250,7 +256,6 @@ class Trainer:
                 continue
             for group in opt.param_groups:
                 group["lr"] = group["base_lr"] * factor
-            D.average_gradients(params[name], self.dist)
             if c.grad_clip:
                 torch.nn.utils.clip_grad_norm_(params[name], c.grad_clip)
             opt.step()
