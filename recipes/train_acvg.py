@@ -76,8 +76,11 @@ def train(cfg: DictConfig) -> None:
     image_size, action_dim = metadata["image_size"][0], metadata["action_dim"]
     model_kwargs = OmegaConf.to_container(cfg.model.kwargs, resolve=True)
     world_model = build_world_model(cfg.model.name, image_size, action_dim, **model_kwargs).to(device)
+    statistics = action_statistics(buffer.storage)  # both read actions in units of the training std, if asked
     if getattr(world_model.generator, "action_standardize", False):
-        world_model.generator.set_action_statistics(*action_statistics(buffer.storage))
+        world_model.generator.set_action_statistics(*statistics)
+    if getattr(world_model.actor, "standardize", False):
+        world_model.actor.set_action_statistics(*statistics)
     discriminator = None
     if cfg.loss.adversarial:
         disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator, resolve=True)

@@ -232,3 +232,25 @@ def test_action_standardize_feeds_the_standardized_action(action_head):
         standard.set_action_statistics(mean, torch.tensor([0.2, 0.0]))
     # action-free generators have nothing to standardize
     assert not Generator(image_size=32, action_path="none", action_standardize=True, **TINY).action_standardize
+
+
+def test_standardized_actor_reads_and_changes_actions_in_units_of_the_training_std():
+    torch.manual_seed(0)
+    plain = Actor(action_dim=2, latent_shape=(16, 4, 4), residual=True, dropout=0.0)
+    standard = Actor(action_dim=2, latent_shape=(16, 4, 4), residual=True, dropout=0.0, standardize=True)
+    torch.nn.init.normal_(plain.mlp[-1].weight, std=0.1)  # the residual head starts at zero
+    standard.load_state_dict({**plain.state_dict(), "action_mean": torch.zeros(2), "action_std": torch.ones(2)})
+    mean, std = torch.tensor([0.6, 0.0]), torch.tensor([0.2, 0.5])
+    standard.set_action_statistics(mean, std)
+    action, latent = torch.tensor([[0.7, -0.2], [0.4, 0.3]]), torch.randn(2, 16, 4, 4)
+    got, (h, _) = standard.step(action, latent, standard.init_state(2))
+    z = (action - mean) / std
+    change, (h_want, _) = plain.step(z, latent, plain.init_state(2))
+    torch.testing.assert_close(h, h_want)  # the LSTM saw the standardized action
+    torch.testing.assert_close(got, action + std * (change - z))  # a_t + std * head
+    assert torch.equal(standard.state_dict()["action_mean"], mean)
+    with pytest.raises(ValueError, match="std > 0"):
+        standard.set_action_statistics(mean, torch.tensor([0.2, 0.0]))
+    untrained = Actor(action_dim=2, latent_shape=(16, 4, 4), residual=True, standardize=True).eval()
+    untrained.set_action_statistics(mean, std)
+    torch.testing.assert_close(untrained.step(action, latent, untrained.init_state(2))[0], action)  # holds a_t

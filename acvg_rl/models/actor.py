@@ -43,6 +43,10 @@ class Actor(nn.Module):
         action_bound: None (linear output, official) or b > 0 for b * tanh.
         residual: predict the change, a~_{t+1} = a_t + head(...), its last layer zero at the start (so an
             untrained actor holds the last action: the reference a smooth controller makes hard to beat).
+        standardize: the LSTM reads (a_t - mean) / std of the training actions and the residual change is
+            in those units, std * head(...) (buffers `action_mean`, `action_std`, set with
+            `set_action_statistics`; identity until then). Without it, an action dimension that varies
+            little around a large mean (a forward velocity) barely moves the 2-unit LSTM.
     """
 
     def __init__(
@@ -56,6 +60,7 @@ class Actor(nn.Module):
         norm: str = "layer",
         action_bound: float | None = None,
         residual: bool = False,
+        standardize: bool = False,
     ) -> None:
         super().__init__()
         if norm not in _NORMS:
@@ -78,6 +83,10 @@ class Actor(nn.Module):
         layers += [nn.Linear(width, self.action_dim)]
         self.mlp = nn.Sequential(*layers)
         self.residual = bool(residual)
+        self.standardize = bool(standardize)
+        if self.standardize:
+            self.register_buffer("action_mean", torch.zeros(self.action_dim))
+            self.register_buffer("action_std", torch.ones(self.action_dim))
         self._init()
         if self.residual:
             nn.init.zeros_(self.mlp[-1].weight)
@@ -97,6 +106,15 @@ class Actor(nn.Module):
         with torch.no_grad():
             self.lstm.bias_ih[self.hidden:2 * self.hidden].fill_(1.0)
 
+    def set_action_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """The training actions' per-dimension mean and standard deviation (used if standardize)."""
+        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+        if mean.shape != (self.action_dim,) or std.shape != (self.action_dim,) or not (std > 0).all():
+            raise ValueError(f"action statistics must be [{self.action_dim}] with std > 0, got mean {mean.tolist()} "
+                             f"std {std.tolist()}")
+        self.action_mean.copy_(mean)
+        self.action_std.copy_(std)
+
     state_names = ("h", "c")
 
     def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -106,12 +124,17 @@ class Actor(nn.Module):
     def observe(self, action: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """LSTMCell update over a past action whose successor is not predicted (the context warm-up)."""
-        return self.lstm(action, state)
+        return self.lstm(self._standardized(action), state)
+
+    def _standardized(self, action: torch.Tensor) -> torch.Tensor:
+        return (action - self.action_mean) / self.action_std if self.standardize else action
 
     def step(self, action: torch.Tensor, latent: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
         """a_t [B, m], chi~_{t+1} [B, C, h, w], (h, c) -> (a~_{t+1} [B, m], (h, c))."""
-        h, c = self.lstm(action, state)
+        h, c = self.lstm(self._standardized(action), state)
         out = self.mlp(torch.cat([h, self.conv(latent)], dim=-1))
+        if self.standardize:
+            out = out * self.action_std if self.residual else out * self.action_std + self.action_mean
         if self.residual:
             out = action + out
             if self.action_bound is not None:

@@ -27,7 +27,7 @@ GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channe
 MCNET_KWARGS = ("widths", "convlstm_channels")
 ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
                 "actor_dropout": "dropout", "actor_norm": "norm", "actor_action_bound": "action_bound",
-                "actor_residual": "residual"}
+                "actor_residual": "residual", "actor_standardize": "standardize"}
 
 
 def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
@@ -44,7 +44,8 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
       action_standardize=False (True: the generator reads (a - mean) / std of the training actions).
     Actor kwargs (acvg only): actor_hidden=None (= action_dim, official), actor_conv_channels=32,
       actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
-      actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change).
+      actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change),
+      actor_standardize=False (True: the actor reads, and changes, actions in units of the training std).
     Other: image_channels=3.
     mcnet is its own network (`acvg_rl.models.mcnet.MCNet`, the public MCNet code's architecture): it reads
       gf = widths[0] (default 64, the code's gf_dim; scales gf/2gf/4gf) and convlstm_channels (default 4gf)
