@@ -1,6 +1,8 @@
 """The evaluation study: noise only on the models' inputs, the action-effect arithmetic, the doubled
 interval on the same dataset, and the report's shape (random backbones: plumbing only)."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -66,6 +68,20 @@ def test_action_effect_gap_and_share_by_hand():
     assert r["share_per_step"] == [0.5, 0.25] and r["share"] == pytest.approx(2 / 6)
     assert r["share_ci95"] == pytest.approx([1 / 3, 1 / 3])
     assert "share" not in action_effect(col, None, "h", "o")["psnr"]  # no actor: only the gap
+
+
+def test_share_is_undefined_where_the_gap_interval_reaches_zero():
+    col = Collected()
+    held = np.array([[10.0, 10.0], [12.0, 12.0], [11.0, 11.0]])
+    # step 0: a clear gap of 2; step 1: gaps +0.5, -0.2, 0.1 (interval over 0); over the horizon still over 0
+    col.frame = {"h": {"psnr": held}, "o": {"psnr": held + np.array([[2.0, 0.5], [2.0, -0.2], [2.0, 0.1]])},
+                 "c": {"psnr": held + 0.5}}
+    r = action_effect(col, "c", "h", "o")["psnr"]
+    assert r["share_per_step"][0] == pytest.approx(0.25) and math.isnan(r["share_per_step"][1])
+    assert r["gap_ci95"][0] > 0 and "share_undefined" not in r and math.isfinite(r["share"])
+    col.frame["o"]["psnr"] = held + np.array([[1.0, 1.0], [-1.0, -1.0], [0.1, 0.1]])
+    r = action_effect(col, "c", "h", "o")["psnr"]
+    assert math.isnan(r["share"]) and all(math.isnan(x) for x in r["share_ci95"]) and "reaches 0" in r["share_undefined"]
 
 
 def test_study_report_has_the_action_effect_and_both_ablations(dataset):

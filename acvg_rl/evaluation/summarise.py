@@ -53,9 +53,15 @@ def action_effect(col: Collected, closed: str | None, held: str, oracle: str) ->
         if closed is not None:
             won = col.frame[closed][metric] - h
             _describe(won, "won", r)
+            # A share of a gap whose 95% interval reaches 0 is a ratio of noise (seen as "906%"): undefined.
             share, low, high = share_ci(won, o - h)
+            noise = np.array([lo <= 0 for lo, _ in r["gap_ci95_per_step"]])
+            share, low, high = (np.where(noise, np.nan, x) for x in (share, low, high))
             r["share_per_step"], r["share_ci95_per_step"] = share.tolist(), _pairs(low, high)
             share, low, high = share_ci(won.mean(1), (o - h).mean(1))
+            if r["gap_ci95"][0] <= 0:
+                share = low = high = math.nan
+                r["share_undefined"] = "the oracle gap's 95% interval reaches 0"
             r["share"], r["share_ci95"] = float(share), [float(low), float(high)]
         out[metric] = r
     if held in col.fvd and oracle in col.fvd:

@@ -42,9 +42,10 @@ def format_results(report: dict[str, Any]) -> list[str]:
         text = f"  {name} action effect (PSNR): true future actions vs held a_(K-1) {gap:+.3f} dB [{lo:+.3f}, {hi:+.3f}]"
         if "share" in psnr:
             s, (slo, shi) = psnr["share"], psnr["share_ci95"]
-            text += f"; its actor wins {_f(100 * s, '.0f')}% [{_f(100 * slo, '.0f')}, {_f(100 * shi, '.0f')}] of that gap"
-            if lo <= 0:  # a share of a gap indistinguishable from 0 is a ratio of noise
-                text += " (the gap's interval reaches 0: this share means nothing)"
+            if lo <= 0 or s is None or not math.isfinite(s):  # a share of a gap that may be 0 is a ratio of noise
+                text += "; the actor's share of it is undefined (the gap's interval reaches 0)"
+            else:
+                text += f"; its actor wins {_f(100 * s, '.0f')}% [{_f(100 * slo, '.0f')}, {_f(100 * shi, '.0f')}] of that gap"
         lines.append(text)
     interval = report.get("ablations", {}).get("interval")
     if interval:

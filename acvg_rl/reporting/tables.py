@@ -105,7 +105,9 @@ def action_effect_table(report: dict[str, Any]) -> list[str]:
                 continue
             vals = [_fmt(conds[v][metric], 4) if v in conds else "-" for v in ("held", "oracle", "actor")]
             share = "-"
-            if "share" in r:
+            if r.get("share_undefined") or ("share" in r and r["share"] is None):
+                share = "undefined (the gap's interval reaches 0)"
+            elif "share" in r:
                 share = (f"{_fmt(100 * r['share'], 1)}% [{_fmt(100 * r['share_ci95'][0], 1)}, "
                          f"{_fmt(100 * r['share_ci95'][1], 1)}]")
             lines.append(f"| {name} | {metric} | {vals[0]} | {vals[1]} | {vals[2]} | {_with_ci(r, 'gap', 4)} | {share} |")
