@@ -61,7 +61,10 @@ def test_evaluate_recipe_writes_the_evaluation_folder(runs):
         assert not report["metrics"][name]["computed"] and report["metrics"][name]["note"].startswith(note)
         assert note in markdown and note in proc.stdout
         assert name not in report["results"]["acvg"]  # never a number from a network that is not there
-    assert "How much the actions help" in markdown and "its actor wins" in proc.stdout
+    assert "How much the actions help" in markdown
+    psnr_effect = report["action_effect"]["acvg"]["metrics"]["psnr"]
+    expected = "its actor wins" if psnr_effect["gap_ci95"][0] > 0 else "the actor's share of it is undefined"
+    assert expected in proc.stdout
     assert "Ablation: test interval x2" in markdown and "Ablation: N(0, 0.2)" in markdown
 
     # the same code as the train recipe's end-of-run evaluation: the same numbers on the same windows (to float32

@@ -2,6 +2,7 @@
 two-process data parallel training, and a baseline."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -59,7 +60,11 @@ def test_debug_run_writes_the_run_folder(dataset, tmp_path):
     for phase in ("generator", "actor", "dual"):
         assert _scalars(run, f"{phase}/loss_model")
     assert "copy_last" in proc.stdout and "held-out test split" in proc.stdout
-    assert "acvg action effect (PSNR)" in proc.stdout and "its actor wins" in proc.stdout
+    assert "acvg action effect (PSNR)" in proc.stdout
+    psnr_effect = json.loads((run / "eval.json").read_text())["action_effect"]["acvg"]["metrics"]["psnr"]
+    # the share is printed only where the oracle gap's interval excludes 0 (a debug run's rarely does)
+    expected = "its actor wins" if psnr_effect["gap_ci95"][0] > 0 else "the actor's share of it is undefined"
+    assert expected in proc.stdout
     state = torch.load(sorted((run / "checkpoints").glob("ckpt_*.pt"))[-1], weights_only=True)
     assert state["phase"] == "done"
     # the debug preset standardizes actions: the saved generator carries the training split's statistics
