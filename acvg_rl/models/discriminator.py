@@ -53,14 +53,7 @@ class Discriminator(nn.Module):
         if (n, c, h, w) != (self.num_frames, self.image_channels, self.image_size, self.image_size):
             raise ValueError(f"expected frames [B, {self.num_frames}, {self.image_channels}, {self.image_size}, "
                              f"{self.image_size}], got {list(frames.shape)}")
-        x = frames.reshape(b, n * c, h, w)
-        first = next(m for m in self.features.modules() if isinstance(m, nn.Conv2d))
-        if first.weight.is_contiguous(memory_format=torch.channels_last) and x.dim() == 4 \
-                and not x.is_contiguous(memory_format=torch.channels_last):
-            # The convolution would convert the n*c-channel stack to NHWC in one strided copy; per frame
-            # (c channels each, then a channel concatenation) the same conversion is 2-3x cheaper here.
-            x = torch.cat([f.contiguous(memory_format=torch.channels_last) for f in frames.unbind(1)], 1)
-        return self.head(self.features(x)).squeeze(-1)
+        return self.head(self.features(frames.reshape(b, n * c, h, w))).squeeze(-1)
 
     def td_module(self, in_key: str = "frame", out_key: str = "logit") -> TensorDictModule:
         """TensorDictModule over a tensordict of batch [B] holding in_key [B, K+T, 3, H, W] -> out_key [B]."""
