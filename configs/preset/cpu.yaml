@@ -12,7 +12,8 @@
 # - the generator reads its actions standardized by the training actions' mean and std (an uncentred forward
 #   velocity makes the action terms nearly collinear with the action-free ones: the oracle gap of 300
 #   generator steps rose from 0.96 / 0.52 dB to 1.45 / 1.33 dB over two seeds);
-# - the actor predicts the change of the action: it starts by holding a_t.
+# - the actor predicts the change of the action: it starts by holding a_t; its phase is 900 iterations,
+#   because with 300 whether it learnt anything depended on the batches it drew (docs/experiments.md).
 model:
   kwargs:
     widths: [8, 16, 32]
@@ -37,7 +38,7 @@ optim:
   warmup_steps: 20
 phases:
   generator: {iterations: 900, epochs: null}
-  actor: {iterations: 300, epochs: null}
+  actor: {iterations: 900, epochs: null}
   dual: {iterations: 450, epochs: null}
 checkpoint_every: 100
 log_every: 10
