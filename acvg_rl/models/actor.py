@@ -22,6 +22,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from acvg_rl.models.blocks import set_action_statistics as _set_action_statistics
+
 _NORMS = ("layer", "batch", "none")
 
 
@@ -108,12 +110,7 @@ class Actor(nn.Module):
 
     def set_action_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         """The training actions' per-dimension mean and standard deviation (used if standardize)."""
-        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
-        if mean.shape != (self.action_dim,) or std.shape != (self.action_dim,) or not (std > 0).all():
-            raise ValueError(f"action statistics must be [{self.action_dim}] with std > 0, got mean {mean.tolist()} "
-                             f"std {std.tolist()}")
-        self.action_mean.copy_(mean)
-        self.action_std.copy_(std)
+        _set_action_statistics(self, self.action_dim, mean, std)
 
     state_names = ("h", "c")
 

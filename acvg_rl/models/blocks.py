@@ -211,3 +211,14 @@ def warp(image: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
     scale = torch.tensor([2.0 / max(w - 1, 1), 2.0 / max(h - 1, 1)], device=image.device, dtype=image.dtype)
     grid = torch.stack([xs, ys], dim=-1)[None] + displacement.permute(0, 2, 3, 1).to(image.dtype) * scale
     return F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=True)
+
+
+def set_action_statistics(module: nn.Module, action_dim: int, mean: torch.Tensor, std: torch.Tensor) -> None:
+    """Copy the training actions' per-dimension mean and std into `module`'s `action_mean` / `action_std`
+    buffers, after checking their shape ([action_dim]) and that std > 0."""
+    mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+    if mean.shape != (action_dim,) or std.shape != (action_dim,) or not (std > 0).all():
+        raise ValueError(f"action statistics must be [{action_dim}] with std > 0, got mean {mean.tolist()} "
+                         f"std {std.tolist()}")
+    module.action_mean.copy_(mean)
+    module.action_std.copy_(std)

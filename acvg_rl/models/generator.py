@@ -24,6 +24,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from acvg_rl.models.blocks import Combination, ConvEncoder, Decoder, SkipFusion, tile_action
+from acvg_rl.models.blocks import set_action_statistics as _set_action_statistics
 from acvg_rl.models.conv_lstm import ConvLSTM
 
 ACTION_JOINS = ("bottleneck", "input")
@@ -204,12 +205,7 @@ class Generator(FramePredictor):
 
     def set_action_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         """The training actions' per-dimension mean and standard deviation (used if action_standardize)."""
-        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
-        if mean.shape != (self.action_dim,) or std.shape != (self.action_dim,) or not (std > 0).all():
-            raise ValueError(f"action statistics must be [{self.action_dim}] with std > 0, got mean {mean.tolist()} "
-                             f"std {std.tolist()}")
-        self.action_mean.copy_(mean)
-        self.action_std.copy_(std)
+        _set_action_statistics(self, self.action_dim, mean, std)
 
     def _standardized(self, action: torch.Tensor) -> torch.Tensor:
         return (action - self.action_mean) / self.action_std if self.action_standardize else action
