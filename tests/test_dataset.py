@@ -387,6 +387,55 @@ def test_interrupt_after_metadata_before_rename_then_rebuild(tmp_path, monkeypat
     _complete(out)
 
 
+def test_two_builds_of_one_folder_at_once_wait_for_each_other(tmp_path):
+    # Two jobs started together (a sweep) both find no dataset and build it. Before the lock, the second
+    # took the first's live partial folder for a killed build and removed it under the first's feet.
+    import threading
+
+    out, inside, release = tmp_path / "ds", threading.Event(), threading.Event()
+
+    def first_episodes():
+        for i, ep in enumerate(_three()):
+            if i == 1:  # mid-build, partial folder on disk, lock held
+                inside.set()
+                assert release.wait(10)
+            yield ep
+
+    read_by_second = []
+
+    def second_episodes():
+        for ep in _three():
+            read_by_second.append(ep)
+            yield ep
+
+    errors, second_done = [], threading.Event()
+
+    def run(episodes, done=None):
+        try:
+            build_quiet(episodes, out, exist_ok=True)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+        if done is not None:
+            done.set()
+
+    first = threading.Thread(target=run, args=(first_episodes(),))
+    first.start()
+    assert inside.wait(10)
+    second = threading.Thread(target=run, args=(second_episodes(), second_done))
+    second.start()
+    assert not second_done.wait(0.3), "the second build did not wait for the first"
+    assert (tmp_path / ".ds.partial").is_dir()  # the first's partial folder is still there
+    release.set()
+    first.join(10)
+    second.join(10)
+    assert not errors, errors
+    _complete(out)
+    assert read_by_second == []  # it found the first's dataset and built nothing
+    # without exist_ok a second build of a complete dataset is still refused
+    with pytest.raises(DataError, match="already there"):
+        build_quiet(_three(), out)
+
+
 def test_interrupted_overwrite_keeps_the_old_dataset(tmp_path):
     out = build_quiet([make_episode(9, 40)], tmp_path / "ds")
     with pytest.raises(KeyboardInterrupt):

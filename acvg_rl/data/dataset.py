@@ -17,6 +17,7 @@ source episode, after the frame stride). Flow maps are computed from the sampled
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -88,6 +89,7 @@ def build_dataset(
     options: BuildOptions = BuildOptions(),
     *,
     overwrite: bool = False,
+    exist_ok: bool = False,
     progress: bool = True,
     total: int | None = None,
 ) -> Path:
@@ -95,12 +97,46 @@ def build_dataset(
 
     The build goes to a hidden ``.NAME.partial`` folder that is renamed into place only once complete,
     so a killed build never leaves a folder that loads; running it again starts that folder afresh.
+    Builds of one folder are serialised by an exclusive lock on ``.NAME.lock`` beside it (POSIX), so two
+    jobs started together never write (or clear) the same partial folder: with `exist_ok`, the one that
+    waited finds the other's complete dataset and returns it without reading `episodes`.
     A clip shorter than its split's window is skipped with a warning naming it; it is an error if no
     window is left at all. `output` must be new, empty, or (with `overwrite`) a dataset that `info`
     accepts and that holds nothing but what a build writes: only those files are removed.
     """
     given = Path(output)
-    output = _check_output(given, overwrite)
+    done = lambda: exist_ok and not overwrite and (given / METADATA_FILE).exists()  # noqa: E731
+    if not done():
+        _check_output(given, overwrite)  # fail fast, before taking the lock
+    with _build_lock(Path(os.path.abspath(given))):
+        if done():  # built by the job this one waited for
+            verify_dataset(given)
+            return given
+        _build_locked(episodes, _check_output(given, overwrite), options, progress, total)
+    return given
+
+
+@contextlib.contextmanager
+def _build_lock(output: Path) -> Iterator[None]:
+    """Hold an exclusive advisory lock on `.NAME.lock` beside `output` (a file this tool writes and keeps:
+    removing it would race with a process about to lock it). No lock where fcntl is missing (Windows)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    output.parent.mkdir(parents=True, exist_ok=True)
+    with open(output.parent / f".{output.name}.lock", "a") as lock:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)  # blocks while another build of this folder runs
+        try:
+            yield
+        finally:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+
+
+def _build_locked(episodes: Iterable[Episode], output: Path, options: BuildOptions, progress: bool,
+                  total: int | None) -> None:
+    """The build itself, under the lock: no other process is writing `partial`, so one found is a killed build's."""
     partial = output.parent / f".{output.name}.partial"
     if partial.exists():
         if not partial.is_dir() or partial.is_symlink() or not is_partial_build(partial):
@@ -118,7 +154,6 @@ def build_dataset(
     elif output.exists():
         _remove_built_dataset(output)
     os.replace(partial, output)
-    return given
 
 
 def _check_output(output: Path, overwrite: bool) -> Path:

@@ -73,7 +73,8 @@ def prepare_dataset(data_cfg: Any, options: BuildOptions, seed: int = 0, progres
         episodes = iter_episodes(data_cfg.format, str(data_cfg.path), **kwargs)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore" if not progress else "default")
-            build_dataset(episodes, root, options, progress=progress, total=total)
+            # exist_ok: a job started beside this one may have built it while this one waited for the lock
+            build_dataset(episodes, root, options, exist_ok=True, progress=progress, total=total)
     metadata = read_metadata(root)
     if metadata["image_size"] != [options.image_size, options.image_size]:
         raise DataError(f"{root}: built at {metadata['image_size']}, but data.image_size is {options.image_size}")
