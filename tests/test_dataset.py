@@ -202,6 +202,24 @@ def test_slice_sampler_windows_never_cross_a_clip(built):
     assert any(first == clip_ranges[c][1] - 14 for c, first in starts)
 
 
+def test_sampler_draws_the_windows_a_traj_key_slice_sampler_draws(built):
+    # make_replay_buffer hands SliceSampler the clip ids once (cached boundaries); a sampler that looks the
+    # clips up in the storage by traj_key at every sample must draw the very same windows from the same seed
+    from torchrl.data import SliceSampler, TensorDictReplayBuffer
+
+    ours = make_replay_buffer(built, "train", batch_size=8, slice_len=15, model_inputs=False)
+    lookup = TensorDictReplayBuffer(
+        storage=load_storage(built, "train"), batch_size=8 * 15,
+        sampler=SliceSampler(slice_len=15, traj_key="clip", strict_length=True, truncated_key=None))
+    for seed in range(5):
+        torch.manual_seed(seed)
+        a = ours.sample()
+        torch.manual_seed(seed)
+        b = lookup.sample()
+        assert torch.equal(a["index"], b["index"])
+        assert torch.equal(a["frame"], b["frame"])
+
+
 def test_sampled_flows(built):
     torch.manual_seed(1)
     batch = sample_windows(make_replay_buffer(built, "train", batch_size=4, slice_len=15))
@@ -431,6 +449,7 @@ def test_two_builds_of_one_folder_at_once_wait_for_each_other(tmp_path):
     assert not errors, errors
     _complete(out)
     assert read_by_second == []  # it found the first's dataset and built nothing
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no lock or partial folder left
     # without exist_ok a second build of a complete dataset is still refused
     with pytest.raises(DataError, match="already there"):
         build_quiet(_three(), out)

@@ -126,3 +126,32 @@ def test_action_head_equals_the_weighted_sum_of_its_maps(channels_last):
     grads_fast = torch.autograd.grad(fast.square().sum(), [action, dec.head.weight, dec.head.bias])
     for a, b in zip(grads_fast, grads_ref):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["acvg", "vanet"])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_grouped_encoders_equal_running_each_encoder(name, channels_last):
+    # The content and motion encoders (and VANet's second motion path) run as one grouped convolution per
+    # stage; values and every parameter's gradient must be those of running each encoder on its own.
+    torch.manual_seed(0)
+    grouped = build_world_model(name, 16, 2, **KW)
+    with torch.no_grad():
+        grouped.generator.decoder.head.weight.normal_(0, 0.1)
+    if channels_last:
+        grouped = grouped.to(memory_format=torch.channels_last)
+    separate = copy.deepcopy(grouped)
+    assert grouped.generator.grouped_encoders
+    separate.generator.grouped_encoders = False
+    window = _window()
+    loss_a, grads_a = _loss_and_grads(separate, window)
+    loss_b, grads_b = _loss_and_grads(grouped, window)
+    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
+    assert grads_a.keys() == grads_b.keys()
+    for n in grads_a:
+        torch.testing.assert_close(grads_b[n], grads_a[n], rtol=1e-4, atol=1e-6, msg=n)
+
+
+def test_encoders_are_not_grouped_when_their_shapes_differ():
+    # the action joined to the motion encoder's input gives it more input channels than the content encoder
+    assert not build_world_model("acvg", 16, 2, **{**KW, "action_join": "input"}).generator.grouped_encoders
+    assert not build_world_model("acvg", 16, 2, **{**KW, "norm": "group"}).generator.grouped_encoders

@@ -97,8 +97,8 @@ def build_dataset(
 
     The build goes to a hidden ``.NAME.partial`` folder that is renamed into place only once complete,
     so a killed build never leaves a folder that loads; running it again starts that folder afresh.
-    Builds of one folder are serialised by an exclusive lock on ``.NAME.lock`` beside it (POSIX), so two
-    jobs started together never write (or clear) the same partial folder: with `exist_ok`, the one that
+    Builds of one folder are serialised by an exclusive lock on a ``.NAME.lock`` file beside it (POSIX, removed
+    after the build), so two jobs started together never write (or clear) the same partial folder: with `exist_ok`, the one that
     waited finds the other's complete dataset and returns it without reading `episodes`.
     A clip shorter than its split's window is skipped with a warning naming it; it is an error if no
     window is left at all. `output` must be new, empty, or (with `overwrite`) a dataset that `info`
@@ -118,20 +118,30 @@ def build_dataset(
 
 @contextlib.contextmanager
 def _build_lock(output: Path) -> Iterator[None]:
-    """Hold an exclusive advisory lock on `.NAME.lock` beside `output` (a file this tool writes and keeps:
-    removing it would race with a process about to lock it). No lock where fcntl is missing (Windows)."""
+    """Hold an exclusive advisory lock on `.NAME.lock` beside `output` while building it, and remove the file
+    when done. A process that waited on a file since removed (or replaced) locks again, so two builders
+    never both hold it. No lock where fcntl is missing (Windows)."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX
         yield
         return
     output.parent.mkdir(parents=True, exist_ok=True)
-    with open(output.parent / f".{output.name}.lock", "a") as lock:
-        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)  # blocks while another build of this folder runs
+    path = output.parent / f".{output.name}.lock"
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fcntl.flock(fd, fcntl.LOCK_EX)  # blocks while another build of this folder runs
         try:
-            yield
-        finally:
-            fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                break  # the file we locked is still the lock file
+        except FileNotFoundError:
+            pass  # its holder finished and removed it: lock the next one
+        os.close(fd)
+    try:
+        yield
+    finally:
+        os.unlink(path)  # while still holding it: a waiter then finds it gone and locks afresh
+        os.close(fd)
 
 
 def _build_locked(episodes: Iterable[Episode], output: Path, options: BuildOptions, progress: bool,
@@ -428,9 +438,12 @@ def make_replay_buffer(
     model_inputs=False keeps "frame" uint8 and adds no "flow": the trainer then makes them with
     ``WindowToModelInputs`` on its device (a quarter of the bytes to move, the conversion on the GPU)."""
     storage = load_storage(root, split)
-    # truncated_key=None: clips carry no done flags, and looking for them would read every frame twice.
-    sampler = SliceSampler(slice_len=slice_len, traj_key="clip", strict_length=True, cache_values=True,
-                           truncated_key=None)
+    # The clip ids given once (`trajectories`, a static dataset): the sampler caches the clips' starts and
+    # lengths at construction instead of looking them up in the storage at every sample; the same draws as
+    # with traj_key="clip" (tests/test_dataset.py). truncated_key=None: clips carry no done flags, and
+    # looking for them would read every frame twice.
+    sampler = SliceSampler(slice_len=slice_len, trajectories=storage._fields["clip"].clone(), strict_length=True,
+                           cache_values=True, truncated_key=None)
     buffer = TensorDictReplayBuffer(storage=storage, sampler=sampler, batch_size=batch_size * slice_len)
     if model_inputs:
         buffer.append_transform(WindowToModelInputs(slice_len))

@@ -57,6 +57,11 @@ def conv_act(in_channels: int, out_channels: int, kernel_size: int, activation: 
     return nn.Sequential(*layers)
 
 
+def channels_innermost(x: torch.Tensor) -> bool:
+    """True for a 4-d tensor laid out channels_last, including a channel slice of one (not "contiguous")."""
+    return x.dim() == 4 and x.shape[1] > 1 and x.stride(1) == 1
+
+
 def tile_action(action: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """[B, m] -> [B, m, height, width]: the action repeated over space, ready to concatenate to a feature map."""
     return action[:, :, None, None].expand(-1, -1, height, width)
@@ -88,6 +93,38 @@ class ConvEncoder(nn.Module):
             skips.append(x)
             x = F.max_pool2d(x, 2)
         return x, skips
+
+
+def encoders_groupable(encoders: Sequence[ConvEncoder]) -> bool:
+    """True if `encoders` have one shape (input channels, widths, kernels, no GroupNorm), so that
+    `run_grouped_encoders` can run them as one."""
+    def shape(e: ConvEncoder) -> list:
+        return [(type(s[-1]), s[0].weight.shape, s[0].padding, len(s)) for s in e.stages]
+    return len(encoders) > 1 and all(len(s) == 2 for e in encoders for s in e.stages) and all(
+        shape(e) == shape(encoders[0]) for e in encoders)
+
+
+def run_grouped_encoders(encoders: Sequence[ConvEncoder], inputs: Sequence[torch.Tensor]
+                         ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Run n encoders of one shape (`encoders_groupable`) on their own inputs as one grouped convolution
+    (groups = n) per stage, over the inputs concatenated along channels, with the encoders' own weights
+    concatenated at each call (so the parameters, their gradients and the state dict stay the encoders').
+
+    The same values as `[e(x) for e, x in zip(encoders, inputs)]` up to float rounding, with n times fewer
+    convolution, activation and pooling calls: at batch 1 these are overhead-bound (benchmarks/results.md,
+    "Imagination levers"). -> (the n bottlenecks, skips per scale with the n encoders' channels side by side,
+    which is what `SkipFusion` concatenates).
+    """
+    n = len(encoders)
+    x, skips = torch.cat(list(inputs), dim=1), []
+    for stages in zip(*(e.stages for e in encoders)):
+        convs = [stage[0] for stage in stages]
+        weight = torch.cat([c.weight for c in convs])
+        bias = torch.cat([c.bias for c in convs]) if convs[0].bias is not None else None
+        x = stages[0][1](F.conv2d(x, weight, bias, padding=convs[0].padding, groups=n))
+        skips.append(x)
+        x = F.max_pool2d(x, 2)
+    return list(x.chunk(n, dim=1)), skips
 
 
 class Combination(nn.Module):
@@ -129,7 +166,11 @@ class SkipFusion(nn.Module):
         init_conv_(self)
 
     def forward(self, skips: Sequence[Sequence[torch.Tensor]]) -> list[torch.Tensor]:
-        return [fuse(torch.cat([path[i] for path in skips], dim=1)) for i, fuse in enumerate(self.fusers)]
+        return self.fuse_concatenated([torch.cat([path[i] for path in skips], dim=1) for i in range(len(self.fusers))])
+
+    def fuse_concatenated(self, skips: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        """The same, from every path's skip already concatenated per scale (`run_grouped_encoders` gives them so)."""
+        return [fuse(x) for x, fuse in zip(skips, self.fusers)]
 
 
 OUTPUT_MODES = ("tanh", "residual", "warp")

@@ -12,6 +12,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from acvg_rl.models.blocks import channels_innermost
+
 _ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh}
 
 
@@ -40,7 +42,12 @@ class ConvLSTMCell(nn.Module):
             self.conv.bias[hidden_channels:2 * hidden_channels].fill_(1.0)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        i, f, g, o = self.conv(torch.cat([x, h], dim=1)).chunk(4, dim=1)
+        xh = torch.cat([x, h], dim=1)
+        if channels_innermost(x):
+            # [x, h] comes out NCHW when h's layout is ambiguous (the zero initial state, a batch of one):
+            # copy it to NHWC here (4k values) rather than let the convolution take its NCHW path
+            xh = xh.contiguous(memory_format=torch.channels_last)
+        i, f, g, o = self.conv(xh).chunk(4, dim=1)
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * self._act(g)
         h = torch.sigmoid(o) * self._act(c)
         return h, c

@@ -23,7 +23,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from acvg_rl.models.blocks import Combination, ConvEncoder, Decoder, SkipFusion, tile_action
+from acvg_rl.models.blocks import (Combination, ConvEncoder, Decoder, SkipFusion, channels_innermost,
+                                   encoders_groupable, run_grouped_encoders, tile_action)
 from acvg_rl.models.blocks import set_action_statistics as _set_action_statistics
 from acvg_rl.models.conv_lstm import ConvLSTM
 
@@ -198,6 +199,9 @@ class Generator(FramePredictor):
         action_head = bool(action_head) and self.action_conditioned
         self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
                                activation, norm, action_dim=action_dim if action_head else 0)
+        # The content and motion encoders have one shape unless the action joins one input and not the other:
+        # then a step runs them as one grouped convolution per stage (same values; fewer, larger kernels).
+        self.grouped_encoders = encoders_groupable([self.content, *(m.encoder for m in self.motion.values())])
         self.action_standardize = bool(action_standardize) and self.action_conditioned
         if self.action_standardize:
             self.register_buffer("action_mean", torch.zeros(action_dim))
@@ -225,36 +229,53 @@ class Generator(FramePredictor):
 
     def _join(self, features: torch.Tensor, action: torch.Tensor, path: str, where: str) -> torch.Tensor:
         if self.action_path == path and self.action_join == where:
-            return torch.cat([features, tile_action(action, *features.shape[-2:])], dim=1)
+            tiled = tile_action(action, *features.shape[-2:])
+            if channels_innermost(features):
+                # an expanded tile has no layout: the concatenation would come out NCHW and the next
+                # convolution convert it back; a 2-channel NHWC copy keeps it channels_last
+                tiled = tiled.contiguous(memory_format=torch.channels_last)
+            return torch.cat([features, tiled], dim=1)
         return features
 
-    def _motion(self, flow: torch.Tensor, action: torch.Tensor, state: tuple[torch.Tensor, ...]):
-        """Run every motion path; returns (ConvLSTM outputs, skips per path, new state)."""
+    def _motion_inputs(self, flow: torch.Tensor, action: torch.Tensor, state: tuple[torch.Tensor, ...]) -> list:
+        """Each motion encoder's input map: o_t (and o_t - o_{t-1}) scaled, joined with a_t where configured."""
         inputs = {"velocity": flow * self.flow_scale}
         if "acceleration" in self.motion:
             inputs["acceleration"] = (flow - state[-1]) * self.flow_scale
-        outs, skips, new_state, i = [], [], [], 0
-        for name, path in self.motion.items():
+        return [self._join(inputs[name], action, "motion", "input") for name in self.motion]
+
+    def _recur(self, encoded: list[torch.Tensor], flow: torch.Tensor, action: torch.Tensor,
+               state: tuple[torch.Tensor, ...]) -> tuple[list[torch.Tensor], tuple[torch.Tensor, ...]]:
+        """Every motion path's ConvLSTM over its encoded map; returns (ConvLSTM outputs, new state)."""
+        outs, new_state, i = [], [], 0
+        for x, path in zip(encoded, self.motion.values()):
             n = len(path.lstm.state_names)
-            x, path_skips = path.encoder(self._join(inputs[name], action, "motion", "input"))
             h, *s = path.lstm(self._join(x, action, "motion", "bottleneck"), *state[i:i + n])
             outs.append(h)
-            skips.append(path_skips)
             new_state += s
             i += n
         if "acceleration" in self.motion:
             new_state.append(flow)
-        return outs, skips, tuple(new_state)
+        return outs, tuple(new_state)
 
     def observe(self, frame, flow, action, state):
         # Only the motion path is recurrent: skipping content and decoder leaves the state unchanged.
-        return self._motion(flow, self._standardized(action), state)[2]
+        action = self._standardized(action)
+        encoded = [path.encoder(x)[0] for path, x in zip(self.motion.values(), self._motion_inputs(flow, action, state))]
+        return self._recur(encoded, flow, action, state)[1]
 
     def step(self, frame, flow, action, state):
         action = self._standardized(action)
-        motion_out, motion_skips, new_state = self._motion(flow, action, state)
-        content, content_skips = self.content(self._join(frame, action, "content", "input"))
-        content = self._join(content, action, "content", "bottleneck")
+        inputs = [self._join(frame, action, "content", "input"), *self._motion_inputs(flow, action, state)]
+        encoders = [self.content, *(path.encoder for path in self.motion.values())]
+        if self.grouped_encoders:
+            bottlenecks, skips = run_grouped_encoders(encoders, inputs)
+        else:
+            encoded = [encoder(x) for encoder, x in zip(encoders, inputs)]
+            bottlenecks = [b for b, _ in encoded]
+            skips = [torch.cat(per_scale, dim=1) for per_scale in zip(*(s for _, s in encoded))]
+        motion_out, new_state = self._recur(bottlenecks[1:], flow, action, state)
+        content = self._join(bottlenecks[0], action, "content", "bottleneck")
         latent = self.combination(torch.cat([content, *motion_out], dim=1))
-        fused = self.fusion([content_skips, *motion_skips])
+        fused = self.fusion.fuse_concatenated(skips)
         return self.decoder(latent, fused, frame, action), latent, new_state
