@@ -14,7 +14,8 @@ Two tables:
 - levers at batch 1, each against the path the library runs (fp32, channels_last), measured in the same
   process: the former per-step TensorDictModule path, plain tensor calls, every convolution routed to oneDNN
   (PyTorch's heuristic sends batch-1 3x3 convolutions of <= 20480 input values to its im2col kernel),
-  flush-denormal, a second thread, and (`--compile`) torch.compile with inductor's freezing.
+  flush-denormal, a second thread, the content and motion encoders run one by one instead of as one grouped
+  convolution per stage, and (`--compile`) torch.compile with inductor's freezing.
 
 Every variant's frames are compared with the fp32 NCHW rollout (max |difference| in the tables).
 `--write` replaces the "Imagination" section of benchmarks/results.md and writes results_imagination.json.
@@ -166,7 +167,10 @@ def measure_levers(args) -> list[dict]:
     ctx = make_context(1)
     ref = base_nchw.rollout(ctx, T)["frame"]
     onednn = route_convs_to_onednn(base)
+    separate = copy.deepcopy(base)
+    separate.generator.grouped_encoders = False
     paths = {
+        "separate": lambda: separate.rollout(ctx, T)["frame"],
         "library": lambda: base.rollout(ctx, T)["frame"],
         "tdm": lambda: tdm_rollout(base, ctx, T),
         "plain": lambda: plain_rollout(base, ctx, T),
@@ -194,6 +198,7 @@ def measure_levers(args) -> list[dict]:
         timed[f"library_after_{name}"] = time_paths({"x": paths["library"]}, args.repeats)["x"]
     labels = {
         "library": "**the library** (`rollout`, fp32, channels_last): `WorldModelStep.transition`, keys resolved once",
+        "separate": "the content and motion encoders run one by one (`grouped_encoders=False`, before 2026-12-17)",
         "tdm": "former per-step path: state copy + TensorDictModule calls + select + TensorDict stack",
         "plain": "plain tensor calls (`generator.step` / `actor.step`, no TensorDict at all)",
         "nchw": "NCHW instead of channels_last",

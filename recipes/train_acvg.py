@@ -18,7 +18,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
-from acvg_rl.data.dataset import action_statistics, make_replay_buffer, read_metadata, sample_windows
+from acvg_rl.data.dataset import (action_autoregression, action_statistics, make_replay_buffer, read_metadata,
+                                  sample_windows)
 from acvg_rl.data.transforms import WindowToModelInputs
 from acvg_rl.data.errors import DataError
 from acvg_rl.evaluation.loading import save_run_model
@@ -81,6 +82,8 @@ def train(cfg: DictConfig) -> None:
         world_model.generator.set_action_statistics(*statistics)
     if getattr(world_model.actor, "standardize", False):
         world_model.actor.set_action_statistics(*statistics)
+    if getattr(world_model.actor, "autoregression", 0):  # the actor's linear prior, fitted on the train split
+        world_model.actor.set_autoregression(*action_autoregression(buffer.storage, world_model.actor.autoregression))
     discriminator = None
     if cfg.loss.adversarial:
         disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator, resolve=True)

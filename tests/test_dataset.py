@@ -19,6 +19,7 @@ from tensordict import MemoryMappedTensor
 
 import acvg_rl.data.dataset as dataset_mod
 from acvg_rl.data.dataset import (
+    action_autoregression,
     METADATA_FILE,
     BuildOptions,
     action_statistics,
@@ -218,6 +219,45 @@ def test_sampler_draws_the_windows_a_traj_key_slice_sampler_draws(built):
         b = lookup.sample()
         assert torch.equal(a["index"], b["index"])
         assert torch.equal(a["frame"], b["frame"])
+
+
+def test_action_autoregression_recovers_a_known_predictor_and_never_fits_across_clips(tmp_path):
+    # a_{t+1} = A1 a_{t-1} + A2 a_t + b + noise within every episode; each episode starts from an unrelated
+    # random action, so a fit over runs that cross a clip boundary differs from the right one
+    rng = np.random.default_rng(0)
+    a1, a2, b = np.array([[0.2, 0.0], [0.1, -0.3]]), np.array([[0.5, 0.1], [0.0, 0.6]]), np.array([0.05, -0.02])
+    episodes = []
+    for i in range(8):
+        ep = make_episode(i, 60)
+        acts = np.zeros((60, 2))
+        acts[:2] = rng.uniform(-3, 3, (2, 2))
+        for t in range(2, 60):
+            acts[t] = a1 @ acts[t - 2] + a2 @ acts[t - 1] + b + rng.normal(0, 0.1, 2)
+        episodes.append(Episode(ep.frames, acts.astype(np.float32), source=ep.source, episode_id=ep.episode_id,
+                                split="train", time_step=ep.time_step))
+    episodes.append(make_episode(9, 40, "test"))
+    out = build_quiet(episodes, tmp_path / "ds", BuildOptions(image_size=16, clip_length=30, clip_gap=0))
+    storage = load_storage(out, "train")
+    weight, bias = action_autoregression(storage, 2)
+    assert weight.shape == (2, 4) and bias.shape == (2,)
+
+    actions, clips = storage._storage["action"].numpy().astype(np.float64), storage._storage["clip"].numpy()
+    assert len(np.unique(clips)) == 16
+
+    def fit(rows):  # reference: numpy least squares over the given target rows
+        x = np.stack([np.concatenate([actions[t - 2], actions[t - 1], [1.0]]) for t in rows])
+        sol = np.linalg.lstsq(x, actions[rows], rcond=None)[0]
+        return sol[:-1].T, sol[-1]
+
+    within = [t for t in range(2, len(actions)) if clips[t] == clips[t - 1] == clips[t - 2]]
+    ref_w, ref_b = fit(within)
+    np.testing.assert_allclose(weight.numpy(), ref_w, atol=1e-5)
+    np.testing.assert_allclose(bias.numpy(), ref_b, atol=1e-5)
+    np.testing.assert_allclose(weight.numpy(), np.concatenate([a1, a2], 1), atol=0.1)  # close to the truth
+    across_w, _ = fit(list(range(2, len(actions))))  # what ignoring the clips would give
+    assert np.abs(across_w - ref_w).max() > 1e-3
+    with pytest.raises(ValueError, match="order"):
+        action_autoregression(storage, 0)
 
 
 def test_sampled_flows(built):

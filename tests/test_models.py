@@ -141,6 +141,34 @@ def test_actor(bound):
     assert td["next", "action_pred"].shape == (3, 2)
 
 
+def test_autoregressive_actor_adds_its_change_to_the_linear_prediction_from_its_history():
+    torch.manual_seed(0)
+    k, m = 3, 2
+    actor = Actor(action_dim=m, latent_shape=(16, 4, 4), residual=True, autoregression=k).eval()
+    assert actor.state_names == ("h", "c", "history")
+    latent = torch.randn(4, 16, 4, 4)
+    state = actor.init_state(4)
+    past = torch.randn(4, 3, m)
+    for t in range(2):
+        state = actor.observe(past[:, t], state)
+    a, state = actor.step(past[:, 2], latent, state)
+    torch.testing.assert_close(state[2], past.reshape(4, k * m))  # the last k actions, oldest first
+    torch.testing.assert_close(a, past[:, 2])  # untrained: head zero, W holds a_t
+    weight, bias = torch.randn(m, k * m), torch.randn(m)
+    actor.set_autoregression(weight, bias)
+    a, _ = actor.step(past[:, 2], latent, state)
+    history = torch.cat([past[:, 1:].reshape(4, -1), past[:, 2]], 1)  # shifted by one: a_t appended again
+    torch.testing.assert_close(a, history @ weight.t() + bias)
+    with torch.no_grad():  # a trained head adds its change on top of the prior
+        actor.mlp[-1].bias.fill_(0.5)
+    a2, _ = actor.step(past[:, 2], latent, state)
+    torch.testing.assert_close(a2, a + 0.5)
+    with pytest.raises(ValueError, match="weight"):
+        actor.set_autoregression(torch.randn(m, m), bias)
+    with pytest.raises(ValueError, match="residual"):
+        Actor(action_dim=m, latent_shape=(16, 4, 4), autoregression=k)
+
+
 @pytest.mark.parametrize("size", [64, 128])
 def test_discriminator(size):
     disc = build_discriminator(image_size=size, num_frames=4, widths=(4, 8, 4, 4))

@@ -36,10 +36,13 @@ class GivenActions:
         return td
 
 
-@pytest.mark.parametrize("name", ["acvg", "vanet", "copy_last"])
+@pytest.mark.parametrize("name", ["acvg", "vanet", "copy_last", "acvg_autoregressive_actor"])
 @pytest.mark.parametrize("batch", [(), (2,)])
 def test_check_env_specs(name, batch):
-    wm = build_world_model(name, image_size=S, **TINY).eval()
+    kwargs = dict(TINY)
+    if name == "acvg_autoregressive_actor":  # the actor's state has a third entry, the last k actions
+        name, kwargs = "acvg", dict(TINY, actor_residual=True, actor_autoregression=3)
+    wm = build_world_model(name, image_size=S, **kwargs).eval()
     env = ImaginationEnv(wm, make_context(*batch))
     assert env.batch_size == batch
     with torch.no_grad():

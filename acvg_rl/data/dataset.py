@@ -420,6 +420,31 @@ def action_statistics(storage: MemmapRowStorage) -> tuple[torch.Tensor, torch.Te
     return actions.mean(0).float(), actions.std(0).clamp_min(1e-3).float()
 
 
+def action_autoregression(storage: MemmapRowStorage, order: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The least-squares linear predictor of the next action from the last `order` ones, fitted on a split's
+    actions (`load_storage(root, split)` or a replay buffer's `.storage`), only over runs of order + 1
+    consecutive rows of one clip: -> (weight [m, order * m], oldest action first; bias [m]), for
+    `Actor.set_autoregression`."""
+    if order < 1:
+        raise ValueError(f"order must be >= 1, got {order}")
+    actions = storage._storage["action"].as_subclass(torch.Tensor).double()
+    clips = storage._storage["clip"].as_subclass(torch.Tensor)
+    n, m = actions.shape
+    if n <= order:
+        raise DataError(f"{n} stored actions: too few to fit a predictor from the last {order}")
+    # row t is the target a_t, its inputs rows t-order..t-1: all order + 1 rows must be of one clip
+    same = torch.ones(n - order, dtype=torch.bool)
+    for lag in range(1, order + 1):
+        same &= clips[order:] == clips[order - lag:n - lag]
+    rows = same.nonzero().squeeze(-1) + order
+    if rows.numel() <= order * m:
+        raise DataError(f"{rows.numel()} runs of {order + 1} actions within one clip: too few to fit "
+                        f"{order * m + 1} coefficients per action dimension")
+    inputs = torch.cat([actions[rows - lag] for lag in range(order, 0, -1)] + [torch.ones(len(rows), 1, dtype=actions.dtype)], 1)
+    solution = torch.linalg.lstsq(inputs, actions[rows]).solution  # [order * m + 1, m]
+    return solution[:-1].t().float().contiguous(), solution[-1].float().contiguous()
+
+
 def make_replay_buffer(
     root: str | Path,
     split: str = "train",

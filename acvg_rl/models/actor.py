@@ -49,6 +49,13 @@ class Actor(nn.Module):
             in those units, std * head(...) (buffers `action_mean`, `action_std`, set with
             `set_action_statistics`; identity until then). Without it, an action dimension that varies
             little around a large mean (a forward velocity) barely moves the 2-unit LSTM.
+        autoregression: k > 0 (with `residual`): the change is added to a fixed linear prediction from the
+            last k actions, a~_{t+1} = W [a_{t-k+1}, .., a_t] + b + head(...), instead of to a_t. W and b
+            are buffers fitted in closed form on the training actions (`set_autoregression`, from
+            `acvg_rl.data.dataset.action_autoregression`); until then W holds a_t (the plain residual actor).
+            The last k actions travel in the state as "history". Not in the official code: a controller's
+            actions are partly predictable from its own past (docs/experiments.md), and a linear predictor
+            gets that part without training, where the closed-loop gradient found it only in some runs.
     """
 
     def __init__(
@@ -63,8 +70,12 @@ class Actor(nn.Module):
         action_bound: float | None = None,
         residual: bool = False,
         standardize: bool = False,
+        autoregression: int = 0,
     ) -> None:
         super().__init__()
+        if autoregression < 0 or (autoregression and not residual):
+            raise ValueError(f"autoregression must be 0, or k > 0 with residual=True; got {autoregression} "
+                             f"(residual={residual})")
         if norm not in _NORMS:
             raise ValueError(f"norm must be one of {_NORMS}, got {norm!r}")
         c, h, w = (int(v) for v in latent_shape)
@@ -89,6 +100,13 @@ class Actor(nn.Module):
         if self.standardize:
             self.register_buffer("action_mean", torch.zeros(self.action_dim))
             self.register_buffer("action_std", torch.ones(self.action_dim))
+        self.autoregression = int(autoregression)
+        if self.autoregression:
+            m, k = self.action_dim, self.autoregression
+            hold = torch.zeros(m, k * m)
+            hold[:, (k - 1) * m:] = torch.eye(m)  # W [.., a_t] = a_t until set_autoregression
+            self.register_buffer("ar_weight", hold)
+            self.register_buffer("ar_bias", torch.zeros(m))
         self._init()
         if self.residual:
             nn.init.zeros_(self.mlp[-1].weight)
@@ -112,46 +130,69 @@ class Actor(nn.Module):
         """The training actions' per-dimension mean and standard deviation (used if standardize)."""
         _set_action_statistics(self, self.action_dim, mean, std)
 
-    state_names = ("h", "c")
+    def set_autoregression(self, weight: torch.Tensor, bias: torch.Tensor) -> None:
+        """The fixed linear predictor a_{t+1} ~ weight [a_{t-k+1}, .., a_t] + bias (weight [m, k*m], oldest
+        action first; bias [m]) that the change is added to (`autoregression` = k)."""
+        m, k = self.action_dim, self.autoregression
+        weight, bias = torch.as_tensor(weight, dtype=torch.float32), torch.as_tensor(bias, dtype=torch.float32)
+        if not k or weight.shape != (m, k * m) or bias.shape != (m,) or not (weight.isfinite().all() and bias.isfinite().all()):
+            raise ValueError(f"an actor with autoregression={k} takes a finite weight [{m}, {k * m}] and bias [{m}], "
+                             f"got {tuple(weight.shape)} and {tuple(bias.shape)}")
+        self.ar_weight.copy_(weight)
+        self.ar_bias.copy_(bias)
 
-    def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, torch.Tensor]:
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return ("h", "c") + (("history",) if self.autoregression else ())
+
+    def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, ...]:
         z = torch.zeros(batch, self.hidden, device=device, dtype=dtype)
-        return z, z.clone()
+        history = (torch.zeros(batch, self.autoregression * self.action_dim, device=device, dtype=dtype),)
+        return (z, z.clone()) + (history if self.autoregression else ())
 
-    def observe(self, action: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _remember(self, action: torch.Tensor, state: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+        """The last k actions, a_t appended (empty without autoregression)."""
+        if not self.autoregression:
+            return ()
+        return (torch.cat([state[2][:, self.action_dim:], action.to(state[2].dtype)], dim=-1),)
+
+    def observe(self, action: torch.Tensor, state: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
         """LSTMCell update over a past action whose successor is not predicted (the context warm-up)."""
-        return self.lstm(self._standardized(action), state)
+        return tuple(self.lstm(self._standardized(action), state[:2])) + self._remember(action, state)
 
     def _standardized(self, action: torch.Tensor) -> torch.Tensor:
         return (action - self.action_mean) / self.action_std if self.standardize else action
 
-    def step(self, action: torch.Tensor, latent: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]):
-        """a_t [B, m], chi~_{t+1} [B, C, h, w], (h, c) -> (a~_{t+1} [B, m], (h, c))."""
-        h, c = self.lstm(self._standardized(action), state)
+    def step(self, action: torch.Tensor, latent: torch.Tensor, state: tuple[torch.Tensor, ...]):
+        """a_t [B, m], chi~_{t+1} [B, C, h, w], state (h, c[, history]) -> (a~_{t+1} [B, m], new state)."""
+        h, c = self.lstm(self._standardized(action), state[:2])
+        history = self._remember(action, state)
         out = self.mlp(torch.cat([h, self.conv(latent)], dim=-1))
         if self.standardize:
             out = out * self.action_std if self.residual else out * self.action_std + self.action_mean
         if self.residual:
-            out = action + out
+            # elementwise, not a matmul: autocast would run a matmul in bf16, and the prior is the whole
+            # prediction until the head learns
+            base = (history[0][:, None, :] * self.ar_weight).sum(-1) + self.ar_bias if history else action
+            out = base + out
             if self.action_bound is not None:
                 out = out.clamp(-self.action_bound, self.action_bound)
         elif self.action_bound is not None:
             out = self.action_bound * torch.tanh(out)
-        return out, (h, c)
+        return out, (h, c) + history
 
-    def forward(self, action: torch.Tensor, latent: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
-        """Flat, tensordict-friendly step; any leading batch dims. -> (a~_{t+1}, h, c)."""
+    def forward(self, action: torch.Tensor, latent: torch.Tensor, *state: torch.Tensor):
+        """Flat, tensordict-friendly step; any leading batch dims. -> (a~_{t+1}, h, c[, history])."""
         lead = action.shape[:-1]
-        out, (h, c) = self.step(action.reshape(-1, action.shape[-1]), latent.reshape(-1, *latent.shape[-3:]),
-                                (h.reshape(-1, h.shape[-1]), c.reshape(-1, c.shape[-1])))
-        return out.reshape(*lead, -1), h.reshape(*lead, -1), c.reshape(*lead, -1)
+        out, state = self.step(action.reshape(-1, action.shape[-1]), latent.reshape(-1, *latent.shape[-3:]),
+                               tuple(s.reshape(-1, s.shape[-1]) for s in state))
+        return (out.reshape(*lead, -1),) + tuple(s.reshape(*lead, -1) for s in state)
 
     def td_module(self, state_key: str = "actor") -> TensorDictModule:
-        """TensorDictModule: ["action", ("next", "latent"), (state_key, "h"), (state_key, "c")] ->
-        [("next", "action_pred"), ("next", state_key, "h"), ("next", state_key, "c")]."""
+        """TensorDictModule: ["action", ("next", "latent"), (state_key, name) for name in state_names] ->
+        [("next", "action_pred"), ("next", state_key, name)...]."""
         return TensorDictModule(
             self,
-            in_keys=["action", ("next", "latent"), (state_key, "h"), (state_key, "c")],
-            out_keys=[("next", "action_pred"), ("next", state_key, "h"), ("next", state_key, "c")],
+            in_keys=["action", ("next", "latent"), *[(state_key, n) for n in self.state_names]],
+            out_keys=[("next", "action_pred"), *[("next", state_key, n) for n in self.state_names]],
         )

@@ -27,7 +27,8 @@ GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channe
 MCNET_KWARGS = ("widths", "convlstm_channels")
 ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
                 "actor_dropout": "dropout", "actor_norm": "norm", "actor_action_bound": "action_bound",
-                "actor_residual": "residual", "actor_standardize": "standardize"}
+                "actor_residual": "residual", "actor_standardize": "standardize",
+                "actor_autoregression": "autoregression"}
 
 
 def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
@@ -45,7 +46,9 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
     Actor kwargs (acvg only): actor_hidden=None (= action_dim, official), actor_conv_channels=32,
       actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
       actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change),
-      actor_standardize=False (True: the actor reads, and changes, actions in units of the training std).
+      actor_standardize=False (True: the actor reads, and changes, actions in units of the training std),
+      actor_autoregression=0 (k > 0, with actor_residual: the change is added to a linear prediction from the
+      last k actions, fitted on the training actions by the recipe).
     Other: image_channels=3.
     mcnet is its own network (`acvg_rl.models.mcnet.MCNet`, the public MCNet code's architecture): it reads
       gf = widths[0] (default 64, the code's gf_dim; scales gf/2gf/4gf) and convlstm_channels (default 4gf)
