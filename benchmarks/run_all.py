@@ -32,6 +32,8 @@ BENCHMARKS = {
     "training_step": ("bench_training_step.py", ["--sizes", "64", "128"],
                       ["--models", "cpu", "--sizes", "64", "--phases", "generator", "--repeats", "1", "--threads", "1"],
                       "results_training_step.json"),
+    "grouped_encoders": ("bench_grouped_encoders.py", [], ["--phases", "generator", "--repeats", "1"],
+                         "results_grouped_encoders.json"),
     "imagination": ("bench_imagination.py", ["--compile"], ["--quick"], "results_imagination.json"),
     "sampling": ("bench_sampling.py", [], ["--quick"], "results_sampling.json"),
     "world_model_step": ("bench_world_model_step.py", [], ["--repeats", "2", "--horizon", "5"],

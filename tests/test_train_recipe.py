@@ -72,17 +72,11 @@ def test_debug_run_writes_the_run_folder(dataset, tmp_path):
     weights = torch.load(run / "model.pt", weights_only=True)["model"]
     torch.testing.assert_close(weights["generator.action_mean"], mean)
     torch.testing.assert_close(weights["generator.action_std"], std)
-
-
-def test_autoregressive_actor_gets_its_prior_fitted_on_the_train_split(dataset, tmp_path):
-    run = tmp_path / "ar"
-    _train(dataset, run, "+model.kwargs.actor_autoregression=2", "eval.enabled=false", "record.enabled=false",
-           tmp_path=tmp_path)
-    weight, bias = action_autoregression(load_storage(dataset, "train"), 2)
-    weights = torch.load(run / "model.pt", weights_only=True)["model"]
-    torch.testing.assert_close(weights["actor.ar_weight"], weight)  # fitted, not the hold it starts as
+    # and its actor the linear predictor from the last 3 (= context) actions, fitted on the train split
+    weight, bias = action_autoregression(load_storage(dataset, "train"), 3)
+    torch.testing.assert_close(weights["actor.ar_weight"], weight)
     torch.testing.assert_close(weights["actor.ar_bias"], bias)
-    assert not torch.equal(weight[:, 2:], torch.eye(2))
+    assert not torch.equal(weight[:, 4:], torch.eye(2))  # fitted, not the hold it starts as
 
 
 def test_sigkill_mid_phase_then_resume_equals_uninterrupted(dataset, tmp_path):

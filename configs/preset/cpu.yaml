@@ -12,8 +12,11 @@
 # - the generator reads its actions standardized by the training actions' mean and std (an uncentred forward
 #   velocity makes the action terms nearly collinear with the action-free ones: the oracle gap of 300
 #   generator steps rose from 0.96 / 0.52 dB to 1.45 / 1.33 dB over two seeds);
-# - the actor predicts the change of the action: it starts by holding a_t; its phase is 900 iterations,
-#   because with 300 whether it learnt anything depended on the batches it drew (docs/experiments.md).
+# - the actor predicts the change of the action on top of a linear predictor from the last 5 actions
+#   (fitted on the training actions by the recipe): with the change added to the held action instead, its
+#   actor won 1.5% / 12% of the oracle gap over two seeds, with the predictor 16% / 27%, and the closed loop
+#   rose by 0.25 dB (docs/experiments.md, "Fourth round"); its phase is 900 iterations, because with 300
+#   whether it learnt anything depended on the batches it drew.
 model:
   kwargs:
     widths: [8, 16, 32]
@@ -24,6 +27,7 @@ model:
     action_head: true
     action_standardize: true
     actor_residual: true
+    actor_autoregression: 5  # = context: its change adds to a linear predictor from the last 5 actions
 loss:
   reduction: mean
   discriminator:
