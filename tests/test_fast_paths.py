@@ -32,6 +32,16 @@ def _loss_and_grads(model, window, autocast=None):
     return total.detach(), {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
 
 
+def _assert_same_loss_and_grads(reference, fast, window):
+    """The fast path's dual-phase loss and every parameter's gradient equal the reference's in float32."""
+    loss_a, grads_a = _loss_and_grads(reference, window)
+    loss_b, grads_b = _loss_and_grads(fast, window)
+    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
+    assert grads_a.keys() == grads_b.keys()
+    for name in grads_a:
+        torch.testing.assert_close(grads_b[name], grads_a[name], rtol=1e-4, atol=1e-6, msg=name)
+
+
 def _models():
     torch.manual_seed(0)
     plain = build_world_model("acvg", 16, 2, **KW)
@@ -43,12 +53,7 @@ def _models():
 def test_channels_last_equals_the_plain_layout_in_float32():
     plain, nhwc = _models()
     window = _window()
-    loss_a, grads_a = _loss_and_grads(plain, window)
-    loss_b, grads_b = _loss_and_grads(nhwc, window)
-    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
-    assert grads_a.keys() == grads_b.keys()
-    for name in grads_a:
-        torch.testing.assert_close(grads_b[name], grads_a[name], rtol=1e-4, atol=1e-6, msg=name)
+    _assert_same_loss_and_grads(plain, nhwc, window)
 
 
 @pytest.mark.skipif(not torch.ops.mkldnn._is_mkldnn_bf16_supported(), reason="no bf16 kernels on this CPU")
@@ -143,12 +148,7 @@ def test_grouped_encoders_equal_running_each_encoder(name, channels_last):
     assert grouped.generator.grouped_encoders
     separate.generator.grouped_encoders = False
     window = _window()
-    loss_a, grads_a = _loss_and_grads(separate, window)
-    loss_b, grads_b = _loss_and_grads(grouped, window)
-    torch.testing.assert_close(loss_b, loss_a, rtol=1e-5, atol=1e-6)
-    assert grads_a.keys() == grads_b.keys()
-    for n in grads_a:
-        torch.testing.assert_close(grads_b[n], grads_a[n], rtol=1e-4, atol=1e-6, msg=n)
+    _assert_same_loss_and_grads(separate, grouped, window)
 
 
 def test_encoders_are_not_grouped_when_their_shapes_differ():

@@ -427,8 +427,7 @@ def action_autoregression(storage: MemmapRowStorage, order: int) -> tuple[torch.
     `Actor.set_autoregression`."""
     if order < 1:
         raise ValueError(f"order must be >= 1, got {order}")
-    actions = storage._storage["action"].as_subclass(torch.Tensor).double()
-    clips = storage._storage["clip"].as_subclass(torch.Tensor)
+    actions, clips = storage._fields["action"].double(), storage._fields["clip"]
     n, m = actions.shape
     if n <= order:
         raise DataError(f"{n} stored actions: too few to fit a predictor from the last {order}")

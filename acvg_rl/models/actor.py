@@ -147,8 +147,9 @@ class Actor(nn.Module):
 
     def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, ...]:
         z = torch.zeros(batch, self.hidden, device=device, dtype=dtype)
-        history = (torch.zeros(batch, self.autoregression * self.action_dim, device=device, dtype=dtype),)
-        return (z, z.clone()) + (history if self.autoregression else ())
+        if not self.autoregression:
+            return z, z.clone()
+        return z, z.clone(), torch.zeros(batch, self.autoregression * self.action_dim, device=device, dtype=dtype)
 
     def _remember(self, action: torch.Tensor, state: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
         """The last k actions, a_t appended (empty without autoregression)."""

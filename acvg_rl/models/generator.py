@@ -270,12 +270,11 @@ class Generator(FramePredictor):
         encoders = [self.content, *(path.encoder for path in self.motion.values())]
         if self.grouped_encoders:
             bottlenecks, skips = run_grouped_encoders(encoders, inputs)
+            fused = self.fusion.fuse_concatenated(skips)
         else:
-            encoded = [encoder(x) for encoder, x in zip(encoders, inputs)]
-            bottlenecks = [b for b, _ in encoded]
-            skips = [torch.cat(per_scale, dim=1) for per_scale in zip(*(s for _, s in encoded))]
-        motion_out, new_state = self._recur(bottlenecks[1:], flow, action, state)
+            bottlenecks, skips = zip(*(encoder(x) for encoder, x in zip(encoders, inputs)))
+            fused = self.fusion(skips)
+        motion_out, new_state = self._recur(list(bottlenecks[1:]), flow, action, state)
         content = self._join(bottlenecks[0], action, "content", "bottleneck")
         latent = self.combination(torch.cat([content, *motion_out], dim=1))
-        fused = self.fusion.fuse_concatenated(skips)
         return self.decoder(latent, fused, frame, action), latent, new_state
