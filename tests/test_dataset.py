@@ -565,3 +565,9 @@ def test_iter_windows_stride_takes_every_other_frame_of_the_same_dataset(built):
     assert torch.equal(windows[0]["frame"], dense["frame"][::2]) and torch.equal(windows[0]["action"], dense["action"][::2])
     with pytest.raises(ValueError, match="stride"):
         next(iter_windows(built, "test", window=10, stride=0))
+
+
+def test_action_autoregression_with_too_few_runs_in_a_clip_says_so(built):
+    # 29 past actions: the clips of 50, 50 and 30 frames hold 21 + 21 + 1 runs, fewer than 59 coefficients
+    with pytest.raises(DataError, match="too few to fit"):
+        action_autoregression(load_storage(built, "train"), 29)
