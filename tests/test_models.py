@@ -282,3 +282,88 @@ def test_standardized_actor_reads_and_changes_actions_in_units_of_the_training_s
     untrained = Actor(action_dim=2, latent_shape=(16, 4, 4), residual=True, standardize=True).eval()
     untrained.set_action_statistics(mean, std)
     torch.testing.assert_close(untrained.step(action, latent, untrained.init_state(2))[0], action)  # holds a_t
+
+
+def test_warp_interpolation_moves_by_whole_pixels_exactly_and_bicubic_keeps_more_detail():
+    """warp(image, d): a whole-pixel shift is exact in both modes; ten half-pixel shifts back and forth
+    (what an imagined rollout does to a frame it resamples every step) low-pass a bilinear image far more
+    than a bicubic one."""
+    from acvg_rl.models.blocks import warp
+
+    torch.manual_seed(0)
+    image = torch.rand(1, 3, 16, 16) * 2 - 1
+    shift = torch.zeros(1, 2, 16, 16)
+    shift[:, 0] = 1.0  # out[p] = image[p + (1, 0)]: one pixel to the left, border repeated
+    for mode in ("bilinear", "bicubic"):
+        out = warp(image, shift, mode)
+        torch.testing.assert_close(out[..., :-1], image[..., 1:], atol=1e-5, rtol=0)
+        torch.testing.assert_close(out[..., -1], image[..., -1], atol=1e-5, rtol=0)
+
+    def detail(mode: str) -> float:
+        x = image
+        for k in range(10):
+            x = warp(x, shift * (0.5 if k % 2 == 0 else -0.5), mode)
+        inner = x[..., 2:-2, 2:-2]  # away from the border padding
+        return (inner[..., 1:] - inner[..., :-1]).abs().mean().item()
+
+    original = (image[..., 2:-2, 3:-2] - image[..., 2:-2, 2:-3]).abs().mean().item()
+    assert detail("bilinear") < 0.6 * original
+    assert detail("bicubic") > detail("bilinear") * 1.3
+    gen = Generator(image_size=32, output_mode="warp", warp_interpolation="bicubic", **TINY)
+    assert gen.decoder.interpolation == "bicubic"
+    with pytest.raises(ValueError, match="warp interpolation"):
+        Generator(image_size=32, output_mode="warp", warp_interpolation="nearest", **TINY)
+
+
+def _constant_displacement_world_model(compose: bool, dx: float):
+    """An ACVG world model whose warp head outputs d = (dx, 0) and r = 0 everywhere, whatever it sees."""
+    wm = build_world_model("acvg_fa", image_size=32, output_mode="warp", warp_compose=compose, **TINY)
+    with torch.no_grad():
+        wm.generator.decoder.head.weight.zero_()
+        wm.generator.decoder.head.bias.zero_()
+        wm.generator.decoder.head.bias[0] = dx
+    return wm.eval()
+
+
+def test_composed_warp_samples_the_last_real_frame_once():
+    """Ten imagined steps of a half-pixel shift: composed, the prediction is the last real frame moved by
+    exactly 5 pixels; warping every prediction again (the default) blurs it. The first step, from a real
+    frame, is the plain warp output in both."""
+    torch.manual_seed(0)
+    ctx = make_context(2, 3, 32)
+    last = ctx["frame"][:, -1]
+    composed = _constant_displacement_world_model(True, 0.5).rollout(ctx, horizon=10, action_mode="fixed")["frame"]
+    per_step = _constant_displacement_world_model(False, 0.5).rollout(ctx, horizon=10, action_mode="fixed")["frame"]
+    torch.testing.assert_close(composed[:, 0], per_step[:, 0])
+    shifted = last[..., 5:-6]  # out[p] = last[p + 5]: away from the border padding
+    torch.testing.assert_close(composed[:, 9, ..., :-11], shifted, atol=1e-4, rtol=0)
+    assert (per_step[:, 9, ..., :-11] - shifted).abs().mean() > 0.05
+    gen = build_world_model("acvg", image_size=32, output_mode="warp", warp_compose=True, **TINY).generator
+    assert gen.state_names[-4:] == ("warp_anchor", "warp_displacement", "warp_correction", "warp_output")
+    with pytest.raises(ValueError, match="warp_compose needs output_mode='warp'"):
+        build_world_model("acvg", image_size=32, output_mode="residual", warp_compose=True, **TINY)
+
+
+def test_composed_warp_restarts_from_a_frame_that_is_not_its_own_prediction():
+    """Fed a real frame mid-rollout (a user's stepwise API call), the composed model predicts what the
+    per-step model predicts from it: the composition starts again from that frame. Gradients reach the head."""
+    torch.manual_seed(0)
+    ctx = make_context(2, 3, 32)
+    models = {c: _constant_displacement_world_model(c, 0.3) for c in (True, False)}
+    for wm in models.values():
+        wm.generator.decoder.head.weight.data.normal_(0, 0.05)
+    models[False].load_state_dict(models[True].state_dict())
+    states = {c: wm.init_state(ctx) for c, wm in models.items()}
+    for c, wm in models.items():
+        states[c], _ = wm.step(states[c])  # imagined: composed and per-step now differ in interpolation only
+    real = torch.rand(2, 3, 32, 32) * 2 - 1
+    out = {}
+    for c, wm in models.items():
+        state = states[c].clone()
+        state.set("flow", real - ctx["frame"][:, -1])  # the same flow for both
+        state.set("frame", real)
+        out[c] = wm.step(state)[1]["frame"]
+    torch.testing.assert_close(out[True], out[False])
+    pred = models[True].rollout(ctx, horizon=4, action_mode="fixed")["frame"]
+    pred.abs().mean().backward()
+    assert models[True].generator.decoder.head.weight.grad.abs().sum() > 0

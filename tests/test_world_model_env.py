@@ -36,22 +36,33 @@ class GivenActions:
         return td
 
 
-@pytest.mark.parametrize("name", ["acvg", "vanet", "copy_last", "acvg_autoregressive_actor"])
+#: Model variants with extra state: the actor's last k actions, the composed warp's four maps.
+VARIANTS = {"acvg_autoregressive_actor": dict(actor_residual=True, actor_autoregression=3),
+            "acvg_composed_warp": dict(output_mode="warp", warp_compose=True, action_head=True)}
+
+
+def build_variant(name: str):
+    wm = build_world_model("acvg" if name in VARIANTS else name, image_size=S, **TINY, **VARIANTS.get(name, {}))
+    if name == "acvg_composed_warp":  # a head that moves the image, so the composition is exercised
+        with torch.no_grad():
+            torch.manual_seed(1)
+            wm.generator.decoder.head.weight.normal_(0, 0.3)
+    return wm.eval()
+
+
+@pytest.mark.parametrize("name", ["acvg", "vanet", "copy_last", "acvg_autoregressive_actor", "acvg_composed_warp"])
 @pytest.mark.parametrize("batch", [(), (2,)])
 def test_check_env_specs(name, batch):
-    kwargs = dict(TINY)
-    if name == "acvg_autoregressive_actor":  # the actor's state has a third entry, the last k actions
-        name, kwargs = "acvg", dict(TINY, actor_residual=True, actor_autoregression=3)
-    wm = build_world_model(name, image_size=S, **kwargs).eval()
+    wm = build_variant(name)
     env = ImaginationEnv(wm, make_context(*batch))
     assert env.batch_size == batch
     with torch.no_grad():
         check_env_specs(env)
 
 
-@pytest.mark.parametrize("name", ["acvg", "acpnet", "linear"])
+@pytest.mark.parametrize("name", ["acvg", "acpnet", "linear", "acvg_composed_warp"])
 def test_env_rollout_equals_model_rollout(name):
-    wm = build_world_model(name, image_size=S, **TINY).eval()
+    wm = build_variant(name)
     ctx, future = make_context(2), torch.randn(2, T, 2)
     env = ImaginationEnv(wm, ctx)
     with torch.no_grad():

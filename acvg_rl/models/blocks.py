@@ -174,6 +174,10 @@ class SkipFusion(nn.Module):
 
 
 OUTPUT_MODES = ("tanh", "residual", "warp")
+#: How the "warp" output samples x_t between pixels. Each imagined frame is resampled again at the next step,
+#: and bilinear sampling low-passes it every time (20 steps of a sub-pixel zoom alone cost a real frame about
+#: 13 dB against one resampling); bicubic keeps more of the detail (docs/experiments.md, "Fifth round").
+WARP_INTERPOLATIONS = ("bilinear", "bicubic")
 
 
 class Decoder(nn.Module):
@@ -181,19 +185,22 @@ class Decoder(nn.Module):
     "tanh" (the official code) or "residual", x_t + F(...) clipped to [-1, 1] (the paper's
     x_{t+1} = x_t + F(x_t, o_t, a_t); its last layer starts at zero, so an untrained model copies the
     last frame and training only has to learn the change), or "warp": the last layer gives a displacement
-    field d (in pixels) and a correction r, and x_{t+1} = clip(x_t sampled at p + d, bilinear, + r): camera
-    motion moves the image rather than blending it away. Also zero at the start (copy-last).
+    field d (in pixels) and a correction r, and x_{t+1} = clip(x_t sampled at p + d, + r), sampled
+    `interpolation`-ly ("bilinear" or "bicubic"): camera motion moves the image rather than blending it away.
+    Also zero at the start (copy-last).
 
     forward(bottleneck [B, C, H/2^n, W/2^n], skips (fine to coarse), x_t [B, 3, H, W]) -> [B, 3, H, W] in [-1, 1].
     """
 
     def __init__(self, in_channels: int, widths: Sequence[int], out_channels: int = 3, kernel_size: int = 3,
                  output_mode: str = "tanh", activation: str = "relu", norm: str = "none",
-                 action_dim: int = 0) -> None:
+                 action_dim: int = 0, interpolation: str = "bilinear") -> None:
         super().__init__()
         if output_mode not in OUTPUT_MODES:
             raise ValueError(f"output_mode must be one of {OUTPUT_MODES}, got {output_mode!r}")
-        self.output_mode = output_mode
+        if interpolation not in WARP_INTERPOLATIONS:
+            raise ValueError(f"warp interpolation must be one of {WARP_INTERPOLATIONS}, got {interpolation!r}")
+        self.output_mode, self.interpolation = output_mode, interpolation
         ups, c = [], in_channels
         for w in reversed(widths):  # coarse to fine: each conv matches the skip it is added to
             ups.append(conv_act(c, w, kernel_size, activation, norm))
@@ -212,16 +219,24 @@ class Decoder(nn.Module):
 
     def forward(self, x: torch.Tensor, skips: Sequence[torch.Tensor], frame: torch.Tensor,
                 action: torch.Tensor | None = None) -> torch.Tensor:
+        return self.output(self.head_output(x, skips, frame, action), frame)
+
+    def head_output(self, x: torch.Tensor, skips: Sequence[torch.Tensor], frame: torch.Tensor,
+                    action: torch.Tensor | None = None) -> torch.Tensor:
+        """The last layer's maps before the output rule: [B, head_out, H, W] ("warp": d then r)."""
         for up, skip in zip(self.ups, reversed(skips)):
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
             x = up(x) + skip
         x = self.refine(x)
         features = torch.cat([x, frame], dim=1)
-        out = self._action_head(features, action) if self.action_dim else self.head(features)
+        return self._action_head(features, action) if self.action_dim else self.head(features)
+
+    def output(self, out: torch.Tensor, frame: torch.Tensor) -> torch.Tensor:
+        """x~_{t+1} from the head's maps and x_t, by `output_mode`."""
         if self.output_mode == "residual":
             return (frame + out).clamp(-1.0, 1.0)
         if self.output_mode == "warp":
-            return (warp(frame, out[:, :2]) + out[:, 2:]).clamp(-1.0, 1.0)
+            return (warp(frame, out[:, :2], self.interpolation) + out[:, 2:]).clamp(-1.0, 1.0)
         return torch.tanh(out)
 
     def _action_head(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -243,15 +258,44 @@ class Decoder(nn.Module):
         return out.reshape(b, o, h, w)
 
 
-def warp(image: torch.Tensor, displacement: torch.Tensor) -> torch.Tensor:
-    """Backward warp: out[p] = image[p + displacement[p]] (bilinear, border padding); displacement [B, 2, H, W]
-    in pixels, channel 0 along x (width), 1 along y (height)."""
+def warp(image: torch.Tensor, displacement: torch.Tensor, interpolation: str = "bilinear") -> torch.Tensor:
+    """Backward warp: out[p] = image[p + displacement[p]] (`interpolation`: "bilinear" or "bicubic", border
+    padding); displacement [B, 2, H, W] in pixels, channel 0 along x (width), 1 along y (height)."""
     b, _, h, w = image.shape
     ys, xs = torch.meshgrid(torch.linspace(-1, 1, h, device=image.device, dtype=image.dtype),
                             torch.linspace(-1, 1, w, device=image.device, dtype=image.dtype), indexing="ij")
     scale = torch.tensor([2.0 / max(w - 1, 1), 2.0 / max(h - 1, 1)], device=image.device, dtype=image.dtype)
     grid = torch.stack([xs, ys], dim=-1)[None] + displacement.permute(0, 2, 3, 1).to(image.dtype) * scale
-    return F.grid_sample(image, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    return F.grid_sample(image, grid, mode=interpolation, padding_mode="border", align_corners=True)
+
+
+#: The generator's extra state with warp composition (`compose_warp`).
+COMPOSED_WARP_STATE = ("warp_anchor", "warp_displacement", "warp_correction", "warp_output")
+
+
+def compose_warp(out: torch.Tensor, frame: torch.Tensor, state: Sequence[torch.Tensor],
+                 interpolation: str = "bilinear") -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+    """The warp output, composed over an imagined rollout instead of resampling each prediction again.
+
+    out: the head's maps [B, 2 + C, H, W] (displacement d_t, correction r_t); frame: x_t; state: (anchor A,
+    displacement D_t, correction C_t, the previous output). While x_t is the previous output (the generator
+    fed its own prediction), the step's displacement is composed onto the accumulated one and A, the last
+    frame that was not a prediction, is sampled once:
+
+        D_{t+1}(p) = d_t(p) + D_t(p + d_t(p)),  C_{t+1} = C_t(p + d_t(p)) + r_t,  x~_{t+1} = A(p + D_{t+1}) + C_{t+1}
+
+    equal to x~_{t+1} = x~_t(p + d_t) + r_t but for the interpolation, which then blurs A once instead of
+    once per step. Any other x_t (a real frame: the context's last, or a user's) restarts the composition
+    from it, where the step is exactly the plain warp output. -> (x~_{t+1}, new state)."""
+    anchor, displacement, correction, previous = state
+    d, r = out[:, :2], out[:, 2:]
+    own = (frame == previous).flatten(1).all(1)[:, None, None, None]  # per sample: fed its own prediction
+    anchor = torch.where(own, anchor, frame)
+    keep = own.to(d.dtype)
+    displacement = d + warp(displacement * keep, d)
+    correction = warp(correction * keep, d) + r
+    prediction = (warp(anchor, displacement, interpolation) + correction).clamp(-1.0, 1.0)
+    return prediction, (anchor, displacement, correction, prediction)
 
 
 def set_action_statistics(module: nn.Module, action_dim: int, mean: torch.Tensor, std: torch.Tensor) -> None:

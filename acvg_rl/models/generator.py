@@ -23,8 +23,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from acvg_rl.models.blocks import (Combination, ConvEncoder, Decoder, SkipFusion, channels_innermost,
-                                   encoders_groupable, run_grouped_encoders, tile_action)
+from acvg_rl.models.blocks import (COMPOSED_WARP_STATE, Combination, ConvEncoder, Decoder, SkipFusion,
+                                   channels_innermost, compose_warp, encoders_groupable, run_grouped_encoders,
+                                   tile_action)
 from acvg_rl.models.blocks import set_action_statistics as _set_action_statistics
 from acvg_rl.models.conv_lstm import ConvLSTM
 
@@ -134,6 +135,12 @@ class Generator(FramePredictor):
             (buffers `action_mean`, `action_std`, set with `set_action_statistics`; identity until then).
             A normalized forward velocity sits around +0.6: uncentred, its product terms in the joins and the
             head are nearly collinear with the action-free ones and learn slowly. Off in the official code.
+        warp_interpolation: how output_mode="warp" samples x_t: "bilinear" or "bicubic" (sharper over a
+            long imagined rollout, where every frame is resampled again).
+        warp_compose: with output_mode="warp", compose each imagined step's displacement onto the last
+            real frame and sample that once (`acvg_rl.models.blocks.compose_warp`; four more state maps)
+            instead of resampling the previous prediction: the same model but for the interpolation's
+            repeated low-pass.
     """
 
     def __init__(
@@ -156,6 +163,8 @@ class Generator(FramePredictor):
         flow_scale: float = 1.0,
         action_head: bool = False,
         action_standardize: bool = False,
+        warp_interpolation: str = "bilinear",
+        warp_compose: bool = False,
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -198,10 +207,14 @@ class Generator(FramePredictor):
         # A preset shared by every model may ask for the head: generators without an action input have none.
         action_head = bool(action_head) and self.action_conditioned
         self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
-                               activation, norm, action_dim=action_dim if action_head else 0)
+                               activation, norm, action_dim=action_dim if action_head else 0,
+                               interpolation=warp_interpolation)
         # The content and motion encoders have one shape unless the action joins one input and not the other:
         # then a step runs them as one grouped convolution per stage (same values; fewer, larger kernels).
         self.grouped_encoders = encoders_groupable([self.content, *(m.encoder for m in self.motion.values())])
+        if warp_compose and output_mode != "warp":
+            raise ValueError(f"warp_compose needs output_mode='warp', got {output_mode!r}")
+        self.warp_compose = bool(warp_compose)
         self.action_standardize = bool(action_standardize) and self.action_conditioned
         if self.action_standardize:
             self.register_buffer("action_mean", torch.zeros(action_dim))
@@ -217,7 +230,13 @@ class Generator(FramePredictor):
     @property
     def state_names(self) -> tuple[str, ...]:
         names = tuple(f"{path}_{n}" for path, m in self.motion.items() for n in m.lstm.state_names)
-        return names + (("prev_flow",) if "acceleration" in self.motion else ())
+        names += ("prev_flow",) if "acceleration" in self.motion else ()
+        return names + (COMPOSED_WARP_STATE if self.warp_compose else ())
+
+    def _split_state(self, state: tuple[torch.Tensor, ...]) -> tuple[tuple[torch.Tensor, ...], tuple[torch.Tensor, ...]]:
+        """(the motion paths' recurrent state, the composed warp's state: empty without warp_compose)."""
+        n = len(COMPOSED_WARP_STATE) if self.warp_compose else 0
+        return tuple(state[:len(state) - n]), tuple(state[len(state) - n:])
 
     def init_state(self, batch: int, device=None, dtype=None) -> tuple[torch.Tensor, ...]:
         s = self.bottleneck_size
@@ -225,6 +244,9 @@ class Generator(FramePredictor):
         if "acceleration" in self.motion:  # o_{-1} = 0, so the first acceleration is o_0 - 0
             hw = self.image_size
             state += (torch.zeros(batch, self.image_channels, hw, hw, device=device, dtype=dtype),)
+        if self.warp_compose:  # anchor, displacement, correction, previous output
+            hw, c = self.image_size, self.image_channels
+            state += tuple(torch.zeros(batch, n, hw, hw, device=device, dtype=dtype) for n in (c, 2, c, c))
         return state
 
     def _join(self, features: torch.Tensor, action: torch.Tensor, path: str, where: str) -> torch.Tensor:
@@ -261,11 +283,13 @@ class Generator(FramePredictor):
     def observe(self, frame, flow, action, state):
         # Only the motion path is recurrent: skipping content and decoder leaves the state unchanged.
         action = self._standardized(action)
+        state, warp_state = self._split_state(state)
         encoded = [path.encoder(x)[0] for path, x in zip(self.motion.values(), self._motion_inputs(flow, action, state))]
-        return self._recur(encoded, flow, action, state)[1]
+        return self._recur(encoded, flow, action, state)[1] + warp_state
 
     def step(self, frame, flow, action, state):
         action = self._standardized(action)
+        state, warp_state = self._split_state(state)
         inputs = [self._join(frame, action, "content", "input"), *self._motion_inputs(flow, action, state)]
         encoders = [self.content, *(path.encoder for path in self.motion.values())]
         if self.grouped_encoders:
@@ -277,4 +301,8 @@ class Generator(FramePredictor):
         motion_out, new_state = self._recur(list(bottlenecks[1:]), flow, action, state)
         content = self._join(bottlenecks[0], action, "content", "bottleneck")
         latent = self.combination(torch.cat([content, *motion_out], dim=1))
-        return self.decoder(latent, fused, frame, action), latent, new_state
+        if not self.warp_compose:
+            return self.decoder(latent, fused, frame, action), latent, new_state
+        out = self.decoder.head_output(latent, fused, frame, action)
+        prediction, warp_state = compose_warp(out, frame, warp_state, self.decoder.interpolation)
+        return prediction, latent, new_state + warp_state
