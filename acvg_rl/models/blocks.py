@@ -175,8 +175,8 @@ class SkipFusion(nn.Module):
 
 OUTPUT_MODES = ("tanh", "residual", "warp")
 #: How the "warp" output samples x_t between pixels. Each imagined frame is resampled again at the next step,
-#: and bilinear sampling low-passes it every time (20 steps of a sub-pixel zoom alone cost a real frame about
-#: 13 dB against one resampling); bicubic keeps more of the detail (docs/experiments.md, "Fifth round").
+#: and bilinear sampling low-passes it every time (20 steps of a sub-pixel zoom keep under half the detail of
+#: one resampling); bicubic keeps it (docs/experiments/resampling_blur.py, docs/experiments.md "Fifth round").
 WARP_INTERPOLATIONS = ("bilinear", "bicubic")
 
 

@@ -15,8 +15,11 @@
 # - the actor predicts the change of the action on top of a linear predictor from the last 5 actions
 #   (fitted on the training actions by the recipe): with the change added to the held action instead, its
 #   actor won 1.5% / 12% of the oracle gap over two seeds, with the predictor 16% / 27%, and the closed loop
-#   rose by 0.25 dB (docs/experiments.md, "Fourth round"); its phase is 900 iterations, because with 300
-#   whether it learnt anything depended on the batches it drew.
+#   rose by 0.25 dB (docs/experiments.md, "Fourth round");
+# - the training horizon is the test horizon, T=20, at half the iterations of T=10 (the same cost): over
+#   three seeds +0.52 / +0.23 / +0.10 dB in closed loop, an oracle gap over 2 dB in two, higher SSIM far ahead
+#   (docs/experiments.md, "Fifth round"). The actor phase is as long as the generator's: with 300 of 900
+#   generator iterations, whether the actor learnt anything depended on the batches it drew.
 model:
   kwargs:
     widths: [8, 16, 32]
@@ -34,6 +37,7 @@ loss:
     widths: [8, 16, 16, 16]
     kernel_sizes: [3, 3, 3, 3]
 teacher_forcing: {generator: 1.0, dual: 0.5}
+horizon: 20
 batch_size: 8
 optim:
   lr: 1.0e-3
@@ -41,9 +45,9 @@ optim:
   schedule: cosine
   warmup_steps: 20
 phases:
-  generator: {iterations: 900, epochs: null}
-  actor: {iterations: 900, epochs: null}
-  dual: {iterations: 450, epochs: null}
+  generator: {iterations: 450, epochs: null}
+  actor: {iterations: 450, epochs: null}
+  dual: {iterations: 225, epochs: null}
 checkpoint_every: 100
 log_every: 10
 eval:
