@@ -17,7 +17,7 @@
 #   actor won 1.5% / 12% of the oracle gap over two seeds, with the predictor 16% / 27%, and the closed loop
 #   rose by 0.25 dB (docs/experiments.md, "Fourth round");
 # - the training horizon is the test horizon, T=20, at half the iterations of T=10 (the same cost): over
-#   three seeds +0.52 / +0.23 / +0.10 dB in closed loop, an oracle gap over 2 dB in two, higher SSIM far ahead
+#   three seeds +0.52 / +0.23 / +0.10 dB in closed loop, an oracle gap over 2 dB in 3 of 4 runs, higher SSIM far ahead
 #   (docs/experiments.md, "Fifth round"). The actor phase is as long as the generator's: with 300 of 900
 #   generator iterations, whether the actor learnt anything depended on the batches it drew.
 model:

@@ -6,7 +6,8 @@ and corrections composed onto the last observed frame (one resampling in all, no
 
 D_{t+1}(p) = d_t(p) + D_t(p + d_t(p)), C_{t+1} = warp(C_t, d_t) + r_t, x~_{t+1} = warp(x_{K-1}, D_{t+1}) + C_{t+1}
 equals the per-step x~_{t+1} = warp(x~_t, d_t) + r_t but for the interpolation. Prints PSNR (first 96 test
-windows, K=5, T=20) held / closed loop / true actions, mean and every third frame.
+windows, K=5, T=20) held / closed loop / true actions, mean and every third frame. Training with the
+composition is the generator option `warp_compose` (docs/experiments.md, "Fifth round").
 """
 import sys, torch
 import torch.nn.functional as F
