@@ -1,5 +1,5 @@
 runs:
-- runs/acvg
+- runs/compare/acvg
 - runs/compare/acvg_fa
 - runs/compare/acpnet
 - runs/compare/vanet
@@ -7,7 +7,7 @@ runs:
 dataset: null
 out: docs/results
 device: auto
-num_threads: 2
+num_threads: null
 context: 5
 horizon: 20
 eval:

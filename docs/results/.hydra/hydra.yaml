@@ -112,13 +112,12 @@ hydra:
     hydra:
     - hydra.mode=RUN
     task:
-    - runs=[runs/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
+    - runs=[runs/compare/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
     - out=docs/results
-    - num_threads=2
   job:
     name: evaluate
     chdir: false
-    override_dirname: num_threads=2,out=docs/results,runs=[runs/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
+    override_dirname: out=docs/results,runs=[runs/compare/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
     id: ???
     num: ???
     config_name: evaluate

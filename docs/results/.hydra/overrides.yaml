@@ -1,3 +1,2 @@
-- runs=[runs/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
+- runs=[runs/compare/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
 - out=docs/results
-- num_threads=2
