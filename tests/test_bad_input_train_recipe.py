@@ -79,6 +79,18 @@ def test_a_bad_value_names_key_value_and_what_is_allowed(override, key):
     assert value.strip("[]").split(",")[0] in message
 
 
+@pytest.mark.parametrize("overrides,expected", [
+    (["model.kwargs.output_mode=sigmoid"], "output_mode must be one of ('tanh', 'residual', 'warp'), got 'sigmoid'"),
+    (["+model.kwargs.warp_interpolation=nearest"], "warp interpolation must be one of ('bilinear', 'bicubic')"),
+    (["+model.kwargs.warp_compose=true", "model.kwargs.output_mode=tanh"], "warp_compose needs output_mode='warp'"),
+    (["model.kwargs.activation=swish"], "swish"),
+])
+def test_a_value_the_networks_refuse_is_one_line_naming_model_kwargs(overrides, expected):
+    """Checked by building the networks on the meta device, before any data is built."""
+    message = config_error(*overrides)
+    assert message.startswith("config model.kwargs: ") and expected in message
+
+
 def test_cuda_without_a_cuda_device_is_refused():
     if torch.cuda.is_available():
         pytest.skip("this machine has CUDA")

@@ -19,7 +19,7 @@ from omegaconf.errors import InterpolationResolutionError, MissingMandatoryValue
 
 from acvg_rl.data.dataset import IMAGE_SIZE_RANGE
 from acvg_rl.data.sources import FORMATS
-from acvg_rl.models.registry import ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE
+from acvg_rl.models.registry import ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE, build_networks
 from acvg_rl.training.trainer import LR_SCHEDULES
 
 PHASES = ("generator", "actor", "dual")
@@ -156,6 +156,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check_phases(c)
     _check_model(c)
     _check_data(c)
+    _check_networks(c)
     _check_init_checkpoint(c)
 
 
@@ -200,6 +201,16 @@ def _check_model(c: dict) -> None:
     if widths is not None and not (isinstance(widths, list) and widths
                                    and all(isinstance(w, int) and not isinstance(w, bool) and w >= 1 for w in widths)):
         raise _fail("model.kwargs.widths", widths, "a list of positive integers")
+
+
+def _check_networks(c: dict) -> None:
+    """The networks' own checks (an unknown output_mode, a frame size the widths do not divide, ...), run by
+    building them on the meta device: nothing is allocated, and the mistake is one line before any data is built."""
+    try:
+        with torch.device("meta"):
+            build_networks(c["model"]["name"], c["data"]["image_size"], 2, **c["model"]["kwargs"])
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"config model.kwargs: {e}") from None
 
 
 def _check_data(c: dict) -> None:
