@@ -40,6 +40,8 @@ loss:
   margin_skips_generator: false  # true (official): when the rule blocks the generator, skip its whole update
   reduction: sum      # sum over the T steps (the paper's sums) | mean (the official code's means)
   separate_gradients: false  # dual phase: true (official) = frame losses train the generator, the action loss the actor
+  actor_through_generator: true  # actor phase: false = the frozen generator runs without a graph and the action
+                                 # loss trains the actor through its own recurrence only (cheaper, as the official)
   discriminator_lr: null   # null: optim.lr
   discriminator: {}   # build_discriminator kwargs: widths, kernel_sizes, negative_slope
 

@@ -113,6 +113,7 @@ def train(cfg: DictConfig) -> None:
         adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight, margin=cfg.loss.margin,
         margin_skips_generator=cfg.loss.margin_skips_generator, loss_reduction=cfg.loss.reduction,
         teacher_forcing=cfg.teacher_forcing, separate_gradients=cfg.loss.separate_gradients,
+        actor_through_generator=cfg.loss.actor_through_generator,
         checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,
         health_every=cfg.health_every,
         autocast_dtype=resolve_autocast(cfg.precision, device), extra_state={"config": resolved},

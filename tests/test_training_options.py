@@ -79,6 +79,43 @@ def test_separate_gradients_keep_each_loss_on_its_own_network():
     assert gen > 0 and act > 0
 
 
+
+def test_actor_phase_without_the_generator_path_equals_the_actor_on_fixed_latents():
+    """actor_through_generator=False: the same closed-loop forward, no graph through the frozen generator, and
+    the actor's gradient that of its own recurrence over the (constant) latents, computed here by hand."""
+    wm = tiny_world_model()
+    configure_trainable(wm, PHASES["actor"])
+    wm.actor.eval()  # no dropout: the two passes below must see the same network
+    w = _window()
+    grads, losses = {}, {}
+    for through in (True, False):
+        objective = ACVGObjective(wm, PHASES["actor"], K, actor_through_generator=through)
+        td = objective.predict(w)
+        assert td["pred", "frame"].requires_grad == through  # isolated: the generator kept no graph
+        loss = objective(td)["loss_action"]
+        wm.zero_grad(set_to_none=True)
+        loss.backward()
+        grads[through] = [p.grad.clone() for p in wm.actor.parameters()]
+        losses[through], latents = loss.detach(), td["pred", "latent"].detach()
+    torch.testing.assert_close(losses[True], losses[False])  # the forward is unchanged
+    # by hand: the actor over its context, then closed loop on its own predictions, reading the latents
+    actions = w["action"]
+    state = wm.actor.init_state(actions.shape[0])
+    for t in range(K - 1):
+        state = wm.actor.observe(actions[:, t], state)
+    action, preds = actions[:, K - 1], []
+    for i in range(T):
+        action, state = wm.actor.step(action, latents[:, i], state)
+        preds.append(action)
+    reference = (torch.stack(preds, 1) - actions[:, K:]).pow(2).sum(-1).mean(0).sum()
+    wm.zero_grad(set_to_none=True)
+    reference.backward()
+    for got, want in zip(grads[False], [p.grad for p in wm.actor.parameters()]):
+        torch.testing.assert_close(got, want)
+    # through the generator, the action error of later steps also reaches earlier predictions by the frames
+    assert any(not torch.allclose(a, b) for a, b in zip(grads[True], grads[False]))
+
+
 def test_lr_factor_warmup_then_cosine_by_hand():
     assert lr_factor(0, 100, "constant") == 1.0
     assert lr_factor(0, 100, "cosine", warmup=10) == pytest.approx(0.1)

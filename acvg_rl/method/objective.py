@@ -39,6 +39,10 @@ class ACVGObjective(LossModule):
     sampling; 0: the paper's rule), drawn per window and step from torch's global RNG.
     `separate_gradients` isolates the actor in the dual phase (ACVGWorldModel.rollout's isolate_actor): frame
     losses train the generator, the action loss the actor, as the official code's two tapes.
+    `actor_through_generator=False` isolates it in the actor phase: the frozen generator runs on detached
+    inputs (no graph is kept), so the action loss reaches the actor through its own recurrence only, not
+    back through the imagined frames; a step costs about the generator's forward pass (as the official
+    actor phase, whose generator is not on the actor's tape).
     """
 
     @dataclass
@@ -57,12 +61,13 @@ class ACVGObjective(LossModule):
     def __init__(self, world_model: nn.Module, phase: Phase, context_length: int, *,
                  reconstruction: ReconstructionLoss | None = None, action: ActionLoss | None = None,
                  adversarial: AdversarialLoss | None = None, teacher_forcing: float = 0.0,
-                 separate_gradients: bool = False) -> None:
+                 separate_gradients: bool = False, actor_through_generator: bool = True) -> None:
         super().__init__()
         if not 0.0 <= teacher_forcing <= 1.0:
             raise ValueError(f"teacher_forcing is a probability in [0, 1], got {teacher_forcing}")
         self.world_model, self.phase, self.context_length = world_model, phase, context_length
         self.teacher_forcing, self.separate_gradients = float(teacher_forcing), bool(separate_gradients)
+        self.actor_through_generator = bool(actor_through_generator)
         self.reconstruction = reconstruction or ReconstructionLoss()
         self.action = action or ActionLoss()
         self.adversarial = adversarial if phase.adversarial else None
@@ -106,7 +111,9 @@ class ACVGObjective(LossModule):
         mask = None
         if self.teacher_forcing > 0 and self.phase.train_generator:
             mask = torch.rand(window.shape[0], horizon, device=window.device) < self.teacher_forcing
-        isolate = self.separate_gradients and self.phase.train_generator and self.phase.train_actor
+        isolate = self.phase.train_actor and (
+            (self.separate_gradients and self.phase.train_generator)
+            or (not self.actor_through_generator and not self.phase.train_generator))
         pred = self.world_model.rollout(context, horizon, action_mode=self.phase.action_mode,
                                         future_actions=future.get("action") if mask is not None else None,
                                         teacher_mask=mask, isolate_actor=isolate)

@@ -112,6 +112,7 @@ def validate_config(cfg: DictConfig) -> None:
         "loss.reduction": _one_of("sum", "mean"),
         "loss.margin_skips_generator": _BOOL,
         "loss.separate_gradients": _BOOL,
+        "loss.actor_through_generator": _BOOL,
         "health_every": _int(0),
         "loss.p_l1": _number(0, strict=True),
         "loss.p_gdl": _number(0, strict=True),

@@ -85,6 +85,7 @@ class TrainerConfig:
     # probability that a predicted step gets the true a_t while the generator trains: one value, or per phase
     teacher_forcing: float | dict[str, float] = 0.0
     separate_gradients: bool = False  # dual phase: frame losses -> generator only, action loss -> actor only
+    actor_through_generator: bool = True  # actor phase: False = the action loss reaches the actor only
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
     log_every: int = 20
@@ -204,6 +205,7 @@ class Trainer:
             action=ActionLoss(p=c.p_action, reduction=c.loss_reduction),
             adversarial=AdversarialLoss(self.discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
             teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,
+            actor_through_generator=c.actor_through_generator,
         )
         for opt in self.optimizers.values():
             for group in opt.param_groups:
