@@ -6,8 +6,11 @@ Fits, on every training window (stride 1), the least-squares linear predictor of
 from the K=5 past ones (plus a bias): the best any predictor can do that reads past actions only, linearly.
 Then, on the same held-out windows as `score.py` (the first NUM_WINDOWS=96 test windows), rolls the run's
 model out with (a) the held a_(K-1), (b) its actor in closed loop, (c) the linear predictor's actions,
-(d) the true future actions, and (e) blends `lam * true + (1 - lam) * held` for lam in 0.25, 0.5, 0.75 (how
-low an action error must go to win a given share), and prints one JSON line: action MSE (also per action
+(d) the true future actions, (e) blends `lam * true + (1 - lam) * held` for lam in 0.25, 0.5, 0.75 (how
+low an action error must go to win a given share), and (f) per action dimension d (RoAM and EgoCorridor:
+0 = forward speed v, 1 = turn rate w): the true future of d alone (`true_dim{d}`, the other dimensions held),
+and the actor's closed-loop actions of d alone replayed (`closed_dim{d}`): which dimension the gap comes from,
+and how much of each the actor wins. Prints one JSON line: action MSE (also per action
 dimension) and PSNR for each, and the share of the oracle gap (true minus held) that each wins. One thread,
 float32.
 """
@@ -54,7 +57,9 @@ def main(run: str, num_windows: int = 96) -> dict:
     dataset = str(OmegaConf.load(Path(run) / "config.yaml").data.dataset_dir)
     weights = fit_linear_predictor(dataset)
     blends = (0.25, 0.5, 0.75)
-    modes = ("held", "closed", "linear", "true") + tuple(f"blend_{lam}" for lam in blends)
+    dims = range(model.action_dim)
+    modes = (("held", "closed", "linear", "true") + tuple(f"blend_{lam}" for lam in blends)
+             + tuple(f"{src}_dim{d}" for src in ("true", "closed") for d in dims))
     p = {m: [] for m in modes}
     se = {m: [] for m in modes}
     with torch.no_grad():
@@ -70,6 +75,11 @@ def main(run: str, num_windows: int = 96) -> dict:
             for lam in blends:
                 mix = lam * fut["action"] + (1 - lam) * held
                 preds[f"blend_{lam}"] = model.rollout(ctx, T, "given", future_actions=mix)
+            for src, actions in (("true", fut["action"]), ("closed", preds["closed"]["action"])):
+                for d in dims:
+                    one = held.clone()
+                    one[..., d] = actions[..., d]
+                    preds[f"{src}_dim{d}"] = model.rollout(ctx, T, "given", future_actions=one)
             for m, pred in preds.items():
                 p[m].append(psnr(pred["frame"], fut["frame"]).mean(1))
                 se[m].append((pred["action"] - fut["action"]).pow(2).mean(1))  # [B, A]
