@@ -6,6 +6,10 @@ is often wrong. A tiny ACVG-fa is trained for a few hundred steps with the cpu p
 and training rule (read from configs/preset/cpu.yaml). Then, from one context, rolled out with the pan to the
 right and to the left, its predictions must move right and left: the measured image shift follows the sign
 of the action, and the two predictions differ far more than noise.
+
+A second scene is a camera driving toward a random scene at forward speed a_0 in {0, 1}: driving on, the
+view expands by 1.15 a frame; stopped, it stays. From one context, rolled out fast and stopped, the predicted
+frames must expand (the best-fitting magnification > 1.05) and stay (within 0.05 of 1).
 """
 
 from pathlib import Path
@@ -92,3 +96,65 @@ def test_motion_path_is_alive_after_training(trained):
     assert health["motion_velocity_encoder/dead_channels"] < 0.5
     assert health["motion_velocity_encoder/zero_fraction"] < 0.6
     assert health["action_effect"] > 0.05
+
+
+# -- fast vs stop: a camera driving into a scene sees it expand ----------------------------------------------
+ZOOM = 1.15  # image scale per frame at full forward speed (a_0 = 1); a_0 = 0 stands still
+
+
+def _zoom(images: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """images [N, C, H, W] magnified by scale [N] about the centre (bilinear, border padding)."""
+    theta = torch.zeros(len(images), 2, 3)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1 / scale
+    grid = torch.nn.functional.affine_grid(theta, list(images.shape), align_corners=False)
+    return torch.nn.functional.grid_sample(images, grid, padding_mode="border", align_corners=False)
+
+
+def _drive_windows(gen: torch.Generator, batch: int, length: int, actions: torch.Tensor | None = None) -> TensorDict:
+    """[batch, length] windows of a camera driving toward a smooth random scene at forward speed a_0 in {0, 1}
+    (switching at random, so the held action is often wrong): the view expands by ZOOM ** a_0 per frame."""
+    scene = torch.nn.functional.avg_pool2d(torch.rand(batch, 3, 2 * SIZE, 2 * SIZE, generator=gen), 3, 1, 1) * 2 - 1
+    if actions is None:
+        start = (torch.rand(batch, 1, generator=gen) < 0.5).float()
+        flips = torch.rand(batch, length, generator=gen) < 0.3
+        speed = (start + torch.cumsum(flips.float(), 1)) % 2
+        actions = torch.stack([speed, torch.zeros_like(speed)], dim=-1)
+    scale = ZOOM ** torch.cat([torch.zeros(batch, 1), torch.cumsum(actions[:, :-1, 0], 1)], 1)  # [B, L]
+    frames = torch.stack([torch.nn.functional.interpolate(_zoom(scene, scale[:, t]), size=(SIZE, SIZE), mode="area")
+                          for t in range(length)], dim=1)
+    return TensorDict(frame=frames, flow=flow_maps(frames), action=actions, batch_size=[batch, length])
+
+
+def _scale(pred: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Per sample, the magnification s in 0.8..1.4 with pred ~ zoom(ref, s) (best L1 inside the border)."""
+    scales = torch.linspace(0.8, 1.4, 25)
+    inner = (slice(None), slice(None), slice(3, SIZE - 3), slice(3, SIZE - 3))
+    errs = [(pred - _zoom(ref, torch.full((len(ref),), float(s))))[inner].abs().flatten(1).mean(1) for s in scales]
+    return scales[torch.stack(errs, 1).argmin(1)]
+
+
+@pytest.fixture(scope="module")
+def trained_driving(tmp_path_factory):
+    torch.manual_seed(0)
+    kwargs = {k: v for k, v in OmegaConf.to_container(PRESET.model.kwargs).items() if not k.startswith("actor")}
+    kwargs.update(widths=WIDTHS, convlstm_channels=16)
+    model = build_world_model("acvg_fa", SIZE, 2, **kwargs)
+    gen = torch.Generator().manual_seed(0)
+    config = TrainerConfig(phases=["generator"], steps={"generator": 300}, context=K, lr=2e-3, progress=False,
+                           adversarial=False, checkpoint_every=10**6, log_every=10**6, teacher_forcing=1.0,
+                           loss_reduction="mean", grad_clip=1.0, lr_schedule="cosine", warmup_steps=20)
+    Trainer(model, None, lambda: _drive_windows(gen, 8, K + T), config, tmp_path_factory.mktemp("ckpt")).run()
+    return model.eval()
+
+
+def test_predictions_expand_when_driving_and_hold_still_when_stopped(trained_driving):
+    gen = torch.Generator().manual_seed(321)
+    moving = torch.tensor([1.0, 0.0]).expand(16, K + T, 2).clone()
+    context = _drive_windows(gen, 16, K + T, actions=moving)[:, :K]
+    with torch.no_grad():
+        fast = trained_driving.rollout(context, T, "given", future_actions=moving[:, K:])["frame"]
+        stop = trained_driving.rollout(context, T, "given", future_actions=0 * moving[:, K:])["frame"]
+    torch.testing.assert_close(fast[:, 0], stop[:, 0])  # x~_K comes from the context alone
+    grow_fast, grow_stop = _scale(fast[:, 1], fast[:, 0]), _scale(stop[:, 1], stop[:, 0])
+    assert (grow_fast > 1.05).float().mean() >= 0.9  # driving on: the view expands (ZOOM = 1.15 a frame)
+    assert ((grow_stop - 1).abs() <= 0.05).float().mean() >= 0.9  # stopped: it stays
