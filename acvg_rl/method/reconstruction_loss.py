@@ -9,9 +9,14 @@ from tensordict import NestedKey, TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
 
+def _power(x: torch.Tensor, p: float) -> torch.Tensor:
+    # x ** 1 is x: pow(1) would copy the whole [B, T, C, H, W] error and add a multiply to the backward pass
+    return x if p == 1 else x.pow(p)
+
+
 def lp_error(pred: torch.Tensor, target: torch.Tensor, p: int = 1) -> torch.Tensor:
     """Mean |pred - target|^p over every dim after [B, T]; returns [B, T]."""
-    return (pred - target).abs().pow(p).flatten(2).mean(-1)
+    return _power((pred - target).abs(), p).flatten(2).mean(-1)
 
 
 def gradient_difference(pred: torch.Tensor, target: torch.Tensor, p: int = 1) -> torch.Tensor:
@@ -22,7 +27,7 @@ def gradient_difference(pred: torch.Tensor, target: torch.Tensor, p: int = 1) ->
         return (x[..., 1:, :] - x[..., :-1, :]).abs(), (x[..., :, 1:] - x[..., :, :-1]).abs()
 
     (ti, tj), (pi, pj) = grads(target), grads(pred)
-    return (ti - pi).abs().pow(p).flatten(2).mean(-1) + (tj - pj).abs().pow(p).flatten(2).mean(-1)
+    return _power((ti - pi).abs(), p).flatten(2).mean(-1) + _power((tj - pj).abs(), p).flatten(2).mean(-1)
 
 
 class ReconstructionLoss(LossModule):
