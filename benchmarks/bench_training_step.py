@@ -40,6 +40,9 @@ HERE = Path(__file__).resolve().parent
 CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
 K, T, BATCH = 5, 10, 8
 VARIANTS = {"fp32": (None, False), "fp32+cl": (None, True), "bf16+cl": (torch.bfloat16, True)}
+#: Steps measured beside the three phases: (phase, actor_through_generator). "actor-isolated" is the actor phase
+#: with loss.actor_through_generator=false (the action loss reaches the actor only; the generator keeps no graph).
+PHASE_CHOICES = {**{name: (name, True) for name in PHASES}, "actor-isolated": ("actor", False)}
 
 
 def model_kwargs(name: str) -> tuple[dict, dict]:
@@ -50,6 +53,7 @@ def model_kwargs(name: str) -> tuple[dict, dict]:
 
 
 def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
+    phase, through_generator = PHASE_CHOICES[phase]
     torch.manual_seed(0)
     wm_kwargs, d_kwargs = model_kwargs(model)
     wm = build_world_model("acvg", size, 2, **wm_kwargs)
@@ -61,7 +65,8 @@ def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
     adversarial = AdversarialLoss(disc) if PHASES[phase].adversarial else None
     if adversarial is not None:
         opts.append(torch.optim.Adam(disc.parameters(), 1e-4))
-    objective = ACVGObjective(wm, PHASES[phase], K, adversarial=adversarial, teacher_forcing=0.5)
+    objective = ACVGObjective(wm, PHASES[phase], K, adversarial=adversarial, teacher_forcing=0.5,
+                              actor_through_generator=through_generator)
     frame = torch.rand(BATCH, K + T, 3, size, size) * 2 - 1
     batch = TensorDict(frame=frame, flow=flow_maps(frame), action=torch.rand(BATCH, K + T, 2), batch_size=[BATCH, K + T])
 
@@ -111,7 +116,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", nargs="+", default=["cpu", "official"], choices=["cpu", "official"])
     parser.add_argument("--sizes", nargs="+", type=int, default=[64])
-    parser.add_argument("--phases", nargs="+", default=["generator", "dual"], choices=list(PHASES))
+    parser.add_argument("--phases", nargs="+", default=["generator", "dual"], choices=list(PHASE_CHOICES))
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--write", action="store_true")
