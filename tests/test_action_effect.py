@@ -53,8 +53,9 @@ def _shift(pred: torch.Tensor, ref: torch.Tensor, max_shift: int = 4) -> torch.T
     return torch.stack(errs, 1).argmin(1) - max_shift
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def _train_on(windows, checkpoint_dir) -> torch.nn.Module:
+    """A tiny ACVG-fa with the cpu preset's generator options and training rule (configs/preset/cpu.yaml),
+    trained 300 generator steps on `windows(gen, batch, length)`; returned in eval mode."""
     torch.manual_seed(0)
     kwargs = {k: v for k, v in OmegaConf.to_container(PRESET.model.kwargs).items() if not k.startswith("actor")}
     kwargs.update(widths=WIDTHS, convlstm_channels=16)
@@ -66,8 +67,13 @@ def trained(tmp_path_factory):
                            loss_reduction=PRESET.loss.get("reduction", "sum"),
                            grad_clip=PRESET.optim.get("grad_clip"), lr_schedule=PRESET.optim.get("schedule", "constant"),
                            warmup_steps=int(PRESET.optim.get("warmup_steps", 0)))
-    Trainer(model, None, lambda: _pan_windows(gen, 8, K + T), config, tmp_path_factory.mktemp("ckpt")).run()
+    Trainer(model, None, lambda: windows(gen, 8, K + T), config, checkpoint_dir).run()
     return model.eval()
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    return _train_on(_pan_windows, tmp_path_factory.mktemp("ckpt"))
 
 
 def test_predictions_move_with_the_action(trained):
@@ -135,16 +141,7 @@ def _scale(pred: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
 
 @pytest.fixture(scope="module")
 def trained_driving(tmp_path_factory):
-    torch.manual_seed(0)
-    kwargs = {k: v for k, v in OmegaConf.to_container(PRESET.model.kwargs).items() if not k.startswith("actor")}
-    kwargs.update(widths=WIDTHS, convlstm_channels=16)
-    model = build_world_model("acvg_fa", SIZE, 2, **kwargs)
-    gen = torch.Generator().manual_seed(0)
-    config = TrainerConfig(phases=["generator"], steps={"generator": 300}, context=K, lr=2e-3, progress=False,
-                           adversarial=False, checkpoint_every=10**6, log_every=10**6, teacher_forcing=1.0,
-                           loss_reduction="mean", grad_clip=1.0, lr_schedule="cosine", warmup_steps=20)
-    Trainer(model, None, lambda: _drive_windows(gen, 8, K + T), config, tmp_path_factory.mktemp("ckpt")).run()
-    return model.eval()
+    return _train_on(_drive_windows, tmp_path_factory.mktemp("ckpt"))
 
 
 def test_predictions_expand_when_driving_and_hold_still_when_stopped(trained_driving):
