@@ -22,33 +22,32 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from acvg_rl.data.dataset import iter_windows, load_storage, window_starts
+from acvg_rl.data.dataset import iter_windows, load_storage
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr
 
-torch.set_num_threads(1)
-torch.set_flush_denormal(True)
 K, T = 5, 20
 
 
-def fit_linear_predictor(dataset: str) -> torch.Tensor:
-    """W [K*A + 1, T*A]: future actions = [past actions, 1] @ W, least squares over all training windows."""
-    storage = load_storage(dataset, "train")
-    rows = storage.get(slice(None))
-    actions = rows.get("action").as_subclass(torch.Tensor).double()
-    starts = torch.tensor(window_starts(dataset, "train", window=1), dtype=torch.long)  # every row
-    clip = rows.get("clip").as_subclass(torch.Tensor)
-    # windows of K + T rows that stay within one clip
-    last = starts + K + T - 1
-    ok = last < len(clip)
-    starts = starts[ok]
-    ok = clip[starts] == clip[starts + K + T - 1]
-    starts = starts[ok]
-    idx = starts[:, None] + torch.arange(K + T)
-    win = actions[idx]  # [N, K+T, A]
+def windows_in_clips(clip: torch.Tensor, length: int) -> torch.Tensor:
+    """Start rows of every window of `length` rows that stays within one clip (clip ids per row)."""
+    starts = torch.arange(max(len(clip) - length + 1, 0))
+    return starts[clip[starts] == clip[starts + length - 1]]
+
+
+def fit_linear(actions: torch.Tensor, starts: torch.Tensor) -> torch.Tensor:
+    """W [K*A + 1, T*A] (float64): future actions = [past actions, 1] @ W, least squares over the windows of
+    K + T rows starting at `starts` in `actions` [N, A]."""
+    win = actions[starts[:, None] + torch.arange(K + T)].double()  # [N, K+T, A]
     x = torch.cat([win[:, :K].flatten(1), torch.ones(len(win), 1, dtype=win.dtype)], 1)
-    y = win[:, K:].flatten(1)
-    return torch.linalg.lstsq(x, y).solution
+    return torch.linalg.lstsq(x, win[:, K:].flatten(1)).solution
+
+
+def fit_linear_predictor(dataset: str) -> torch.Tensor:
+    """`fit_linear` over all training windows of `dataset`."""
+    rows = load_storage(dataset, "train").get(slice(None))
+    actions = rows.get("action").as_subclass(torch.Tensor)
+    return fit_linear(actions, windows_in_clips(rows.get("clip").as_subclass(torch.Tensor), K + T))
 
 
 def main(run: str, num_windows: int = 96) -> dict:
@@ -96,4 +95,6 @@ def main(run: str, num_windows: int = 96) -> dict:
 
 
 if __name__ == "__main__":
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
     print(json.dumps(main(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 96)))

@@ -36,8 +36,7 @@ from torch import nn
 from acvg_rl.data.dataset import iter_windows, load_storage
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr
-
-K, T = 5, 20
+from action_ceiling import K, T, fit_linear, windows_in_clips  # this folder: the linear predictor they share
 
 
 def training_windows(dataset: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -46,17 +45,7 @@ def training_windows(dataset: str) -> tuple[torch.Tensor, torch.Tensor, torch.Te
     rows = load_storage(dataset, "train").get(slice(None))
     frames = rows.get("frame").as_subclass(torch.Tensor).clone()
     actions = rows.get("action").as_subclass(torch.Tensor).float().clone()
-    clip = rows.get("clip").as_subclass(torch.Tensor)
-    starts = torch.arange(len(clip) - (K + T) + 1)
-    starts = starts[clip[starts] == clip[starts + K + T - 1]]
-    return frames, actions, starts
-
-
-def fit_linear(actions: torch.Tensor, starts: torch.Tensor) -> torch.Tensor:
-    """W [K*A + 1, T*A]: future = [past, 1] @ W, least squares (as action_ceiling.py)."""
-    win = actions[starts[:, None] + torch.arange(K + T)].double()
-    x = torch.cat([win[:, :K].flatten(1), torch.ones(len(win), 1, dtype=win.dtype)], 1)
-    return torch.linalg.lstsq(x, win[:, K:].flatten(1)).solution.float()
+    return frames, actions, windows_in_clips(rows.get("clip").as_subclass(torch.Tensor), K + T)
 
 
 def linear_prediction(weights: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
@@ -105,7 +94,7 @@ def main() -> dict:
     frames, actions, all_starts = training_windows(dataset)
     cut = all_starts[int(0.9 * len(all_starts))]  # windows of the last 10% of rows (whole clips but one) validate
     starts, val = all_starts[all_starts + K + T <= cut], all_starts[all_starts >= cut]
-    weights = fit_linear(actions, starts)
+    weights = fit_linear(actions, starts).float()
 
     def batch(pick: torch.Tensor):
         idx = pick[:, None] + torch.arange(K + T)
