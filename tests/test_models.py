@@ -210,6 +210,32 @@ def test_registry_errors_and_kwargs():
     assert vanet.generator.state_names[-1] == "prev_flow"
 
 
+def test_kaiming_init_keeps_the_activation_scale_and_leaves_the_head_and_gates_alone():
+    """conv_init="kaiming": He-uniform with LeakyReLU(0.2)'s gain on every hidden conv. Glorot-uniform (the
+    official initializer) halves the variance at every leaky layer of a stage with fan_in ~ fan_out; He keeps
+    it. The decoder's zero head (copy-last start) and the ConvLSTM's gate convolutions are not touched."""
+    kw = dict(widths=(8, 16, 32), encoder_kernels=(3, 3, 3), activation="leaky_relu", output_mode="warp",
+              convlstm_activation="tanh")
+    torch.manual_seed(0)
+    xavier = Generator(64, 2, **kw)
+    torch.manual_seed(0)
+    kaiming = Generator(64, 2, conv_init="kaiming", **kw)
+    x = torch.rand(16, 3, 64, 64) * 2 - 1
+    with torch.no_grad():
+        std_x = xavier.content(x)[0].std().item()
+        std_k = kaiming.content(x)[0].std().item()
+    assert std_k > 3 * std_x and 0.3 < std_k < 3.0, (std_x, std_k)
+    conv = kaiming.content.stages[1][0]
+    bound = (6 / ((1 + 0.2 ** 2) * conv.weight[0].numel())) ** 0.5  # He-uniform's bound for LeakyReLU(0.2)
+    assert conv.weight.abs().max() <= bound and conv.weight.abs().max() > 0.9 * bound
+    assert torch.equal(kaiming.decoder.head.weight, torch.zeros_like(kaiming.decoder.head.weight))
+    for (name, p_x), p_k in zip(xavier.motion.named_parameters(), kaiming.motion.parameters()):
+        if name.startswith("lstm"):
+            assert torch.equal(p_x, p_k), name
+    with pytest.raises(ValueError, match="conv_init"):
+        Generator(64, 2, conv_init="orthogonal", **kw)
+
+
 @pytest.mark.parametrize("name", ["acvg", "vanet"])
 def test_residual_output_starts_as_copy_last_and_learns_the_change(name):
     """output_mode="residual" (x_t + F, the paper's eq. 3): untrained, it predicts the last frame; its

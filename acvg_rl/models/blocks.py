@@ -25,6 +25,24 @@ def init_conv_(module: nn.Module) -> None:
                 nn.init.zeros_(m.bias)
 
 
+#: How the hidden convolutions start: "xavier" (Glorot-uniform, the official code's initializer) or "kaiming"
+#: (He-uniform with the gain of the layer's activation, which keeps the activations' scale through the
+#: stack instead of halving their variance at every LeakyReLU / ReLU layer).
+CONV_INITS = ("xavier", "kaiming")
+
+
+def kaiming_init_(module: nn.Module) -> None:
+    """He-uniform weights and zero biases for every conv followed by an activation (the `conv_act` blocks),
+    with that activation's gain; the other convs (the decoder's head, the ConvLSTM's gates) keep theirs."""
+    for block in module.modules():
+        if isinstance(block, nn.Sequential) and len(block) > 1 and isinstance(block[0], nn.Conv2d) \
+                and isinstance(block[-1], (nn.ReLU, nn.LeakyReLU, nn.GELU)):
+            slope = block[-1].negative_slope if isinstance(block[-1], nn.LeakyReLU) else 0.0
+            nn.init.kaiming_uniform_(block[0].weight, a=slope, nonlinearity="leaky_relu")
+            if block[0].bias is not None:
+                nn.init.zeros_(block[0].bias)
+
+
 #: Hidden-layer non-linearities. "relu" is the official code's; PyTorch's ReLU has zero gradient at 0, so a
 #: unit that sees only the zero regions of a flow map (and a zero bias) never learns: "leaky_relu" (slope 0.2)
 #: and "gelu" keep a gradient there.

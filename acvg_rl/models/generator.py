@@ -23,9 +23,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from acvg_rl.models.blocks import (COMPOSED_WARP_STATE, Combination, ConvEncoder, Decoder, SkipFusion,
+from acvg_rl.models.blocks import (COMPOSED_WARP_STATE, CONV_INITS, Combination, ConvEncoder, Decoder, SkipFusion,
                                    channels_innermost, compose_warp, encoders_groupable, run_grouped_encoders,
-                                   tile_action)
+                                   kaiming_init_, tile_action)
 from acvg_rl.models.blocks import set_action_statistics as _set_action_statistics
 from acvg_rl.models.conv_lstm import ConvLSTM
 
@@ -141,6 +141,8 @@ class Generator(FramePredictor):
             real frame and sample that once (`acvg_rl.models.blocks.compose_warp`; four more state maps)
             instead of resampling the previous prediction: the same model but for the interpolation's
             repeated low-pass.
+        conv_init: "xavier" (official: Glorot-uniform) or "kaiming" (He-uniform with the activation's gain)
+            for the hidden convolutions of the encoders, combination, fusion and decoder.
     """
 
     def __init__(
@@ -165,6 +167,7 @@ class Generator(FramePredictor):
         action_standardize: bool = False,
         warp_interpolation: str = "bilinear",
         warp_compose: bool = False,
+        conv_init: str = "xavier",
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -209,6 +212,10 @@ class Generator(FramePredictor):
         self.decoder = Decoder(self.combination.out_channels, widths, image_channels, kernel_size, output_mode,
                                activation, norm, action_dim=action_dim if action_head else 0,
                                interpolation=warp_interpolation)
+        if conv_init not in CONV_INITS:
+            raise ValueError(f"conv_init must be one of {CONV_INITS}, got {conv_init!r}")
+        if conv_init == "kaiming":
+            kaiming_init_(self)
         # The content and motion encoders have one shape unless the action joins one input and not the other:
         # then a step runs them as one grouped convolution per stage (same values; fewer, larger kernels).
         self.grouped_encoders = encoders_groupable([self.content, *(m.encoder for m in self.motion.values())])

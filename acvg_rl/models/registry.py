@@ -22,7 +22,7 @@ PARAMETER_FREE: tuple[str, ...] = ("copy_last", "linear")
 
 GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channels", "convlstm_layers",
                     "convlstm_activation", "action_join", "output_mode", "activation", "norm", "flow_scale", "action_head",
-                    "action_standardize", "warp_interpolation", "warp_compose")
+                    "action_standardize", "warp_interpolation", "warp_compose", "conv_init")
 #: The shared kwargs MCNet reads (its own architecture fixes the rest; see `_build_mcnet`).
 MCNET_KWARGS = ("widths", "convlstm_channels")
 ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
@@ -45,7 +45,8 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
       action_standardize=False (True: the generator reads (a - mean) / std of the training actions),
       warp_interpolation="bilinear" | "bicubic" (how output_mode="warp" samples x_t),
       warp_compose=False (True: an imagined rollout's displacements are composed onto the last real frame,
-      sampled once, instead of resampling every prediction again).
+      sampled once, instead of resampling every prediction again), conv_init="xavier" (official) | "kaiming"
+      (He-uniform with the activation's gain for the hidden convolutions).
     Actor kwargs (acvg only): actor_hidden=None (= action_dim, official), actor_conv_channels=32,
       actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
       actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change),
