@@ -35,12 +35,12 @@ def windows_in_clips(clip: torch.Tensor, length: int) -> torch.Tensor:
     return starts[clip[starts] == clip[starts + length - 1]]
 
 
-def fit_linear(actions: torch.Tensor, starts: torch.Tensor) -> torch.Tensor:
-    """W [K*A + 1, T*A] (float64): future actions = [past actions, 1] @ W, least squares over the windows of
-    K + T rows starting at `starts` in `actions` [N, A]."""
-    win = actions[starts[:, None] + torch.arange(K + T)].double()  # [N, K+T, A]
-    x = torch.cat([win[:, :K].flatten(1), torch.ones(len(win), 1, dtype=win.dtype)], 1)
-    return torch.linalg.lstsq(x, win[:, K:].flatten(1)).solution
+def fit_linear(actions: torch.Tensor, starts: torch.Tensor, past: int = K) -> torch.Tensor:
+    """W [past*A + 1, T*A] (float64): future actions = [past actions, 1] @ W, least squares over the windows
+    of past + T rows starting at `starts` in `actions` [N, A]."""
+    win = actions[starts[:, None] + torch.arange(past + T)].double()  # [N, past+T, A]
+    x = torch.cat([win[:, :past].flatten(1), torch.ones(len(win), 1, dtype=win.dtype)], 1)
+    return torch.linalg.lstsq(x, win[:, past:].flatten(1)).solution
 
 
 def fit_linear_predictor(dataset: str) -> torch.Tensor:
