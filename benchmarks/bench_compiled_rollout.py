@@ -7,7 +7,8 @@ The cpu-preset ACVG of `bench_imagination.py` (64x64, K=5 context frames, T=20 p
 `--repeats`: the library's eager `rollout`; `bench_imagination.compiled` (the generator's and the actor's
 forwards compiled one by one, inductor with freezing) in fp32 and under bf16 autocast; and one compiled
 function holding the whole rollout (the K-1 context steps and the 20 predicted steps unrolled into one graph,
-plain tensor calls of `generator.observe/step` and `actor.observe/step`), in fp32 and bf16. Prints the
+`bench_world_model_step.plain_rollout_tensors`: plain tensor calls of `generator.observe/step` and
+`actor.observe/step`), in fp32 and bf16. Prints the
 compile times, the largest difference of the predicted frames from the eager rollout, and the times.
 Compiling the whole rollout takes minutes (about 4 per precision on 2 cores); the weights are frozen in,
 so it serves a planner that runs many rollouts of fixed weights. Not a library path: nothing in
@@ -17,6 +18,7 @@ so it serves a planner that runs many rollouts of fixed weights. Not a library p
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import sys
 import time
@@ -28,25 +30,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 from bench_imagination import T, autocast, compiled, make_context, make_model  # noqa: E402
-
-
-def whole_rollout(wm, horizon: int):
-    """Closed-loop frames [B, horizon, 3, H, W] from plain context tensors, as one function to compile."""
-    def rollout(frames: torch.Tensor, flows: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        b = frames.shape[0]
-        gen, act = wm.generator.init_state(b, frames.device), wm.actor.init_state(b, frames.device)
-        for t in range(frames.shape[1] - 1):
-            gen = wm.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
-            act = wm.actor.observe(actions[:, t], act)
-        frame, flow, action = frames[:, -1], flows[:, -1], actions[:, -1]
-        out = []
-        for _ in range(horizon):
-            x_next, latent, gen = wm.generator.step(frame, flow, action, gen)
-            action, act = wm.actor.step(action, latent, act)
-            frame, flow = x_next, x_next - frame
-            out.append(x_next)
-        return torch.stack(out, 1)
-    return rollout
+from bench_world_model_step import plain_rollout_tensors  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -68,7 +52,7 @@ def main(argv: list[str] | None = None) -> dict:
             def step_path(dtype=dtype):
                 with autocast(dtype):
                     return per_step.rollout(ctx, T)["frame"]
-            whole = torch.compile(whole_rollout(wm, T), dynamic=False)
+            whole = torch.compile(functools.partial(plain_rollout_tensors, wm, horizon=T), dynamic=False)
 
             def whole_path(whole=whole, dtype=dtype):
                 with autocast(dtype):

@@ -39,7 +39,12 @@ SECTION = "TensorDictModule step vs plain step"
 
 def plain_rollout(wm: ACVGWorldModel, context: TensorDict, horizon: int) -> torch.Tensor:
     """Closed-loop frames [B, T, 3, H, W] with direct tensor calls of the generator and actor."""
-    frames, flows, actions = context["frame"], context["flow"], context["action"]
+    return plain_rollout_tensors(wm, context["frame"], context["flow"], context["action"], horizon)
+
+
+def plain_rollout_tensors(wm: ACVGWorldModel, frames: torch.Tensor, flows: torch.Tensor, actions: torch.Tensor,
+                          horizon: int) -> torch.Tensor:
+    """`plain_rollout` from the context's frames, flows and actions [B, K, ...] as plain tensors."""
     b = frames.shape[0]
     gen, act = wm.generator.init_state(b, frames.device), wm.actor.init_state(b, frames.device)
     for t in range(frames.shape[1] - 1):

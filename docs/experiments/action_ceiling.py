@@ -43,6 +43,14 @@ def fit_linear(actions: torch.Tensor, starts: torch.Tensor, past: int = K) -> to
     return torch.linalg.lstsq(x, win[:, past:].flatten(1)).solution
 
 
+def linear_actions(weights: torch.Tensor, past: torch.Tensor) -> torch.Tensor:
+    """The predictor `weights` (from `fit_linear`) applied to past actions [B, P, A]: the T future actions
+    [B, T, A], float32, clamped to the action range [-1, 1]."""
+    x = past.double().flatten(1)
+    pred = torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype)], 1) @ weights
+    return pred.reshape(len(past), T, -1).float().clamp(-1, 1)
+
+
 def fit_linear_predictor(dataset: str) -> torch.Tensor:
     """`fit_linear` over all training windows of `dataset`."""
     rows = load_storage(dataset, "train").get(slice(None))
@@ -64,9 +72,7 @@ def main(run: str, num_windows: int = 96) -> dict:
     with torch.no_grad():
         for w in iter_windows(dataset, "test", window=K + T, batch_size=16, max_windows=num_windows):
             ctx, fut = w[:, :K].select("frame", "flow", "action"), w[:, K:]
-            past = ctx["action"].double().flatten(1)
-            linear = (torch.cat([past, torch.ones(len(past), 1, dtype=past.dtype)], 1) @ weights)
-            linear = linear.reshape(fut["action"].shape).float().clamp(-1, 1)
+            linear = linear_actions(weights, ctx["action"])
             preds = {"held": model.rollout(ctx, T, "fixed"), "closed": model.rollout(ctx, T, "closed_loop"),
                      "linear": model.rollout(ctx, T, "given", future_actions=linear),
                      "true": model.rollout(ctx, T, "given", future_actions=fut["action"])}

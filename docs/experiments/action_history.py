@@ -1,6 +1,6 @@
 """Would a longer action history let an actor win more of the oracle gap? Linear predictors from P past actions.
 
-    python docs/experiments/action_history.py RUN_DIR [P ...]      # default P = 5 10 20 30
+    python docs/experiments/action_history.py RUN_DIR [P ...]      # default P = 5 10 15 20
 
 For each P, fits on every training window (stride 1) the least-squares linear predictor of the T=20 future
 actions from the last P actions (`action_ceiling.fit_linear`). The held-out windows are the evaluation's
@@ -24,10 +24,10 @@ from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from action_ceiling import K, T, fit_linear, windows_in_clips  # noqa: E402
+from action_ceiling import K, T, fit_linear, linear_actions, windows_in_clips  # noqa: E402
 
 
-def main(run: str, pasts: tuple[int, ...] = (5, 10, 20, 30)) -> dict:
+def main(run: str, pasts: tuple[int, ...] = (5, 10, 15, 20)) -> dict:
     torch.manual_seed(0)
     model, _ = load_run_model(run)
     dataset = str(OmegaConf.load(Path(run) / "config.yaml").data.dataset_dir)
@@ -51,9 +51,7 @@ def main(run: str, pasts: tuple[int, ...] = (5, 10, 20, 30)) -> dict:
             ctx, fut = w[:, :K].select("frame", "flow", "action"), w[:, K:]
             given = {"held": ctx["action"][:, -1:].expand_as(fut["action"]), "true": fut["action"]}
             for p in pasts:
-                past = actions[batch[:, None] + torch.arange(K - p, K)].double().flatten(1)
-                pred = torch.cat([past, torch.ones(len(past), 1, dtype=past.dtype)], 1) @ weights[p]
-                given[f"linear_{p}"] = pred.reshape(fut["action"].shape).float().clamp(-1, 1)
+                given[f"linear_{p}"] = linear_actions(weights[p], actions[batch[:, None] + torch.arange(K - p, K)])
             for m, future in given.items():
                 frames = model.rollout(ctx, T, "given", future_actions=future)["frame"]
                 p_psnr[m].append(psnr(frames, fut["frame"]).mean(1))
@@ -72,5 +70,5 @@ def main(run: str, pasts: tuple[int, ...] = (5, 10, 20, 30)) -> dict:
 if __name__ == "__main__":
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
-    pasts = tuple(int(p) for p in sys.argv[2:]) or (5, 10, 20, 30)
+    pasts = tuple(int(p) for p in sys.argv[2:]) or (5, 10, 15, 20)
     print(json.dumps(main(sys.argv[1], pasts)))
