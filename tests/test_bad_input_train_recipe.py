@@ -85,6 +85,7 @@ def test_a_bad_value_names_key_value_and_what_is_allowed(override, key):
     (["+model.kwargs.warp_interpolation=nearest"], "warp interpolation must be one of ('bilinear', 'bicubic')"),
     (["+model.kwargs.warp_compose=true", "model.kwargs.output_mode=tanh"], "warp_compose needs output_mode='warp'"),
     (["model.kwargs.activation=swish"], "swish"),
+    (["+model.kwargs.conv_init=orthogonal"], "conv_init must be one of ('xavier', 'kaiming'), got 'orthogonal'"),
 ])
 def test_a_value_the_networks_refuse_is_one_line_naming_model_kwargs(overrides, expected):
     """Checked by building the networks on the meta device, before any data is built."""
