@@ -6,7 +6,7 @@ plus sensor noise, so the PNGs compress like camera images rather than noise) in
 measures, in one process, interleaved, medians over repeats (spread: 10th-90th percentile):
 
 (a) what ``recipes/train_acvg.py`` runs: ``sample_windows`` of a ``make_replay_buffer(..., model_inputs=False)``
-    buffer (SliceSampler index draw + ``MemmapRowStorage`` index_select gather, uint8 frames), then
+    buffer (``WindowSampler`` index draw + ``MemmapRowStorage`` index_select gather, uint8 frames), then
     ``WindowToModelInputs`` (uint8 -> float in [-1, 1] + flow maps) on the training device (here the CPU),
     each alone and together;
 (b) decoding the same windows from one PNG file per frame (``cv2.imread`` + BGR->RGB + stack), uint8 alone
@@ -41,6 +41,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from torchrl.data import SliceSampler, TensorDictReplayBuffer
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -59,6 +60,9 @@ ROWS = (
     ("trainer", "(a) trainer: both, `to_model_inputs(sample_windows(buffer))`"),
     ("buffer_float", "(a) the same inside the buffer (`model_inputs=True`, the transform in the buffer)"),
     ("gather", "(a) breakdown: `storage.get(index)` of the same rows (uint8 index_select only)"),
+    ("draw", "(a) breakdown: `WindowSampler.sample` alone (the index draw)"),
+    ("slice_u8", "(a) baseline: the same buffer with torchrl's `SliceSampler` (the trainer's sampler before "
+                 "2026-12-18; the same windows)"),
     ("png_u8", "(b) PNG: `cv2.imread` + BGR->RGB + stack, uint8"),
     ("png_float", "(b) PNG: the same + uint8 -> float + flow maps"),
 )
@@ -134,6 +138,10 @@ def measure_paths(args, work: Path) -> dict:
     buffer_float = make_replay_buffer(root, "train", batch_size=args.batch, slice_len=args.window)
     to_model_inputs = WindowToModelInputs(args.window)
     storage = buffer.storage
+    slice_buffer = TensorDictReplayBuffer(
+        storage=storage, batch_size=args.batch * args.window,
+        sampler=SliceSampler(slice_len=args.window, trajectories=storage._fields["clip"].clone(),
+                             strict_length=True, cache_values=True, truncated_key=None))
     times: dict[str, list[float]] = {k: [] for k, _ in ROWS}
     for r in range(args.warmup + args.repeats):
         tic = time.perf_counter()
@@ -154,8 +162,16 @@ def measure_paths(args, work: Path) -> dict:
         storage.get(torch.from_numpy(index.reshape(-1)))
         t_gather = time.perf_counter() - tic
         tic = time.perf_counter()
+        buffer.sampler.sample(storage, args.batch * args.window)
+        t_draw = time.perf_counter() - tic
+        tic = time.perf_counter()
         png_u8 = decode_windows_u8(paths, index)
         t_png_u8 = time.perf_counter() - tic
+        # right after a decode, as the trainer's sample comes right after the previous repeat's decode: code
+        # and data caches as cold for both samplers (a sample costs ~1.5x more cold than in a tight loop)
+        tic = time.perf_counter()
+        sample_windows(slice_buffer)
+        t_slice = time.perf_counter() - tic
         tic = time.perf_counter()
         png_frames, png_flow = decode_windows_float(paths, index)
         t_png_float = time.perf_counter() - tic
@@ -165,7 +181,8 @@ def measure_paths(args, work: Path) -> dict:
                 raise AssertionError("the PNG side did not decode the sampled windows")
         if r >= args.warmup:
             for key, dt in (("sample_u8", t_sample), ("convert", t_convert), ("trainer", t_trainer),
-                            ("buffer_float", t_buffer_float), ("gather", t_gather), ("png_u8", t_png_u8),
+                            ("buffer_float", t_buffer_float), ("gather", t_gather), ("draw", t_draw),
+                            ("slice_u8", t_slice), ("png_u8", t_png_u8),
                             ("png_float", t_png_float)):
                 times[key].append(dt)
     return {"train_frames": len(paths), "png_mib": png_bytes / 2**20, "build_s": build_s, "times": summarize(times)}
@@ -275,6 +292,8 @@ def report(args, paths: dict, step: dict, scaling: list[dict], header: str) -> s
               f"| trainer's uint8 sample alone / training step | {100 * med['sample_u8'] / step['median_ms']:.2f}% | |",
               f"| PNG uint8 decode / trainer's uint8 sample (same uint8 windows out) | "
               f"{med['png_u8'] / med['sample_u8']:.1f}x | >= 20x |",
+              f"| the SliceSampler buffer's sample / the trainer's (same uint8 windows out) | "
+              f"{med['slice_u8'] / med['sample_u8']:.2f}x | |",
               f"| PNG decode + conversion / trainer's sample + conversion (same float frames and flows out) | "
               f"{med['png_float'] / med['trainer']:.1f}x | >= 20x |"]
     if scaling:

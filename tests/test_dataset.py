@@ -204,8 +204,8 @@ def test_slice_sampler_windows_never_cross_a_clip(built):
 
 
 def test_sampler_draws_the_windows_a_traj_key_slice_sampler_draws(built):
-    # make_replay_buffer hands SliceSampler the clip ids once (cached boundaries); a sampler that looks the
-    # clips up in the storage by traj_key at every sample must draw the very same windows from the same seed
+    # make_replay_buffer's WindowSampler finds the clips once; SliceSampler looking them up in the storage by
+    # traj_key at every sample must draw the very same windows from the same seed (the trainer's draws kept)
     from torchrl.data import SliceSampler, TensorDictReplayBuffer
 
     ours = make_replay_buffer(built, "train", batch_size=8, slice_len=15, model_inputs=False)

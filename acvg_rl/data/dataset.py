@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyMemmapStorage, SliceSampler, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from tqdm.auto import tqdm
 
 from acvg_rl.data.episode import Episode
@@ -39,6 +39,7 @@ from acvg_rl.data.preprocess import clip_bounds, preprocess_episode
 from acvg_rl.data.row_storage import MemmapRowStorage
 from acvg_rl.data.storage_files import SPLIT_FILES, is_partial_build, open_split
 from acvg_rl.data.transforms import ActionNoise, WindowToModelInputs
+from acvg_rl.data.window_sampler import WindowSampler
 
 METADATA_FILE = "metadata.json"
 SPLITS = ("train", "test")
@@ -456,18 +457,15 @@ def make_replay_buffer(
 ) -> TensorDictReplayBuffer:
     """A replay buffer over a built dataset that samples `batch_size` windows of `slice_len` frames,
     never across a clip boundary, with "frame" (float, [-1, 1]), "flow", "action", "episode", "clip"
-    and "t". The sample is flat [batch_size * slice_len], as SliceSampler's are: use
-    ``sample_windows(buffer)`` (or ``.reshape(batch_size, slice_len)``) for [B, L].
+    and "t", drawn by `WindowSampler` (SliceSampler's windows). The sample is flat [batch_size * slice_len],
+    as SliceSampler's are: use ``sample_windows(buffer)`` (or ``.reshape(batch_size, slice_len)``) for [B, L].
 
     model_inputs=False keeps "frame" uint8 and adds no "flow": the trainer then makes them with
     ``WindowToModelInputs`` on its device (a quarter of the bytes to move, the conversion on the GPU)."""
     storage = load_storage(root, split)
-    # The clip ids given once (`trajectories`, a static dataset): the sampler caches the clips' starts and
-    # lengths at construction instead of looking them up in the storage at every sample; the same draws as
-    # with traj_key="clip" (tests/test_dataset.py). truncated_key=None: clips carry no done flags, and
-    # looking for them would read every frame twice.
-    sampler = SliceSampler(slice_len=slice_len, trajectories=storage._fields["clip"].clone(), strict_length=True,
-                           cache_values=True, truncated_key=None)
+    # SliceSampler's windows (the same draws: tests/test_dataset.py) from clips found once at construction:
+    # a static dataset needs none of SliceSampler's per-call bookkeeping (a sample 1.38x faster without it).
+    sampler = WindowSampler(storage._fields["clip"], slice_len)
     buffer = TensorDictReplayBuffer(storage=storage, sampler=sampler, batch_size=batch_size * slice_len)
     if model_inputs:
         buffer.append_transform(WindowToModelInputs(slice_len))
