@@ -1,6 +1,7 @@
 """Our training step against the official ACVG code's (TF2 / Keras 2), run one after the other on this machine.
 
-    python benchmarks/bench_official.py [--phases generator dual] [--sizes 64] [--steps 10] [--threads 2] [--write]
+    python benchmarks/bench_official.py [--phases generator dual] [--sizes 64] [--steps 10] [--threads 2]
+                                        [--rounds 1] [--write]
 
 The official side is `official_step.py` of ../shared/official-baseline (its README says how to prepare the TF
 venv: `GIT_DIR=<bare clone> INSTALL=1 bash prepare.sh`; its src/utils.py also imports cv2, so add
@@ -10,8 +11,11 @@ venv: `GIT_DIR=<bare clone> INSTALL=1 bash prepare.sh`; its src/utils.py also im
 `bench_training_step.py` in fp32 NCHW, fp32 channels_last and bf16 autocast + channels_last. Every variant runs
 in a fresh process, so its peak RSS is its own; each is timed as a median over `--steps` steps after warm-up,
 at the same thread count, alternating official and ours per phase so drift hits both. Ratios are official
-seconds / ours. `--write` replaces the "Against the official code" section of benchmarks/results.md and writes
-results_official.json.
+seconds / ours. The official step's time moves between processes far more than within one (2.6 to 5.2 s for
+the same 64x64 step on one machine): `--rounds N` runs the whole alternation N times, each side in fresh
+processes every round, and reports the medians over rounds with the range of the per-round ratios. `--write`
+replaces the "Against the official code" section of benchmarks/results.md and writes results_official.json,
+keeping the rows of sizes and phases not measured in this run.
 """
 
 from __future__ import annotations
@@ -79,6 +83,7 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="+", type=int, default=[64])
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--rounds", type=int, default=1, help="repeat the official/ours alternation, fresh processes")
     parser.add_argument("--official-dir", default=str(ROOT.parent / "shared" / "official-baseline"))
     parser.add_argument("--tf-python", default="~/.cache/acvg-official/tfvenv/bin/python")
     parser.add_argument("--write", action="store_true")
@@ -96,30 +101,57 @@ def main() -> None:
     rows = []
     for size in args.sizes:
         for phase in args.phases:
-            ref = official(args, phase, size)
-            print(f"official {size} {phase}: {ref['median_step_s']:.3f} s, {ref['peak_rss_mb']:.0f} MB", flush=True)
-            for variant in OURS:
-                got = ours(args, phase, size, variant)
-                rows.append({"size": size, "phase": phase, "variant": variant, "official_s": ref["median_step_s"],
-                             "official_rss_mb": ref["peak_rss_mb"], "ours_s": got["median_step_s"],
-                             "ours_rss_mb": got["peak_rss_mb"], "speedup": ref["median_step_s"] / got["median_step_s"],
-                             "rss_ratio": got["peak_rss_mb"] / ref["peak_rss_mb"], "tf": ref.get("tf")})
-                print(f"  ours {variant}: {got['median_step_s']:.3f} s, {got['peak_rss_mb']:.0f} MB, "
-                      f"x{rows[-1]['speedup']:.2f}", flush=True)
+            refs, got = [], {variant: [] for variant in OURS}
+            for r in range(args.rounds):
+                refs.append(official(args, phase, size))
+                print(f"round {r + 1}: official {size} {phase}: {refs[-1]['median_step_s']:.3f} s, "
+                      f"{refs[-1]['peak_rss_mb']:.0f} MB", flush=True)
+                for variant in OURS:
+                    got[variant].append(ours(args, phase, size, variant))
+                    print(f"  ours {variant}: {got[variant][-1]['median_step_s']:.3f} s, "
+                          f"x{refs[-1]['median_step_s'] / got[variant][-1]['median_step_s']:.2f}", flush=True)
+            official_s = [ref["median_step_s"] for ref in refs]
+            for variant, runs in got.items():
+                ours_s = [run["median_step_s"] for run in runs]
+                ratios = [o / u for o, u in zip(official_s, ours_s)]  # paired within each round
+                official_rss = statistics.median(ref["peak_rss_mb"] for ref in refs)
+                ours_rss = statistics.median(run["peak_rss_mb"] for run in runs)
+                rows.append({"size": size, "phase": phase, "variant": variant, "rounds": args.rounds,
+                             "official_s": statistics.median(official_s), "official_runs_s": official_s,
+                             "ours_s": statistics.median(ours_s), "ours_runs_s": ours_s,
+                             "speedup": statistics.median(official_s) / statistics.median(ours_s),
+                             "speedup_range": [min(ratios), max(ratios)],
+                             "official_rss_mb": official_rss, "ours_rss_mb": ours_rss,
+                             "rss_ratio": ours_rss / official_rss, "tf": refs[0].get("tf")})
+    for row in rows:
+        row["date"] = machine_info(args.threads)["date"]
+    out = Path(args.results_dir)
+    kept = []
+    if args.write and (out / "results_official.json").exists():  # keep the rows this run did not measure
+        previous = json.loads((out / "results_official.json").read_text())
+        kept = [{"date": previous["machine"]["date"], **r} for r in previous["rows"]
+                if r["size"] not in args.sizes or r["phase"] not in args.phases]
+        rows = sorted(kept + rows, key=lambda r: (r["size"], ["generator", "actor", "dual"].index(r["phase"])))
     lines = [SECTION, "",
              f"{machine_header(args.threads)}; TF {rows[0]['tf'] if rows else '?'}. Official widths 32/64/128, ConvLSTM "
              f"128, batch 8, K=5, T=10; each variant in its own process, median of {args.steps} steps after 3 "
-             "warm-up; speed-up = official seconds / ours; RSS = the process's peak.", "",
-             "| size | phase | ours | official s / step | ours s / step | speed-up | official peak RSS (MB) | ours peak RSS (MB) | RSS ours / official |",
-             "|---:|---|---|---:|---:|---:|---:|---:|---:|"]
-    lines += [f"| {r['size']} | {r['phase']} | {r['variant']} | {r['official_s']:.3f} | {r['ours_s']:.3f} | "
-              f"{r['speedup']:.2f}x | {r['official_rss_mb']:.0f} | {r['ours_rss_mb']:.0f} | {r['rss_ratio']:.2f} |"
-              for r in rows]
+             "warm-up; with several rounds (the alternation repeated, fresh processes each time), the medians "
+             "over rounds and the range of the per-round ratios; speed-up = official seconds / ours; RSS = the "
+             "process's peak (median over rounds).", "",
+             "| size | phase | ours | rounds | official s / step | ours s / step | speed-up | per-round range | "
+             "official peak RSS (MB) | ours peak RSS (MB) | RSS ours / official |",
+             "|---:|---|---|---:|---:|---:|---:|---|---:|---:|---:|"]
+    lines += [f"| {r['size']} | {r['phase']} | {r['variant']} | {r.get('rounds', 1)} | {r['official_s']:.3f} | "
+              f"{r['ours_s']:.3f} | {r['speedup']:.2f}x | "
+              + (f"{r['speedup_range'][0]:.2f}-{r['speedup_range'][1]:.2f}x" if r.get("rounds", 1) > 1 else "")
+              + f" | {r['official_rss_mb']:.0f} | {r['ours_rss_mb']:.0f} | {r['rss_ratio']:.2f} |" for r in rows]
+    if kept:
+        lines += ["", "Kept from the run of " + ", ".join(sorted({r["date"] for r in kept})) + " (not measured in this "
+                  "one): " + ", ".join(sorted({f"{r['size']}x{r['size']} {r['phase']}" for r in kept})) + "."]
     lines += ["", "Reproduce: `python benchmarks/bench_official.py --write` (after preparing the official code, "
               "../shared/official-baseline/README.md)", ""]
     print("\n".join(lines))
     if args.write:
-        out = Path(args.results_dir)
         write_section(out / "results.md", "\n".join(lines))
         (out / "results_official.json").write_text(json.dumps({"machine": machine_info(args.threads), "rows": rows},
                                                              indent=1))
