@@ -1,6 +1,7 @@
 """Imagination speed: closed-loop rollouts of the cpu-preset ACVG, frames per second and batch-1 latency.
 
     python benchmarks/bench_imagination.py [--threads 1] [--repeats 15] [--batches 1 16 64] [--compile] [--write]
+    python benchmarks/bench_imagination.py --device cuda --write   # the speed table on a GPU (no CPU levers)
     python benchmarks/bench_imagination.py --quick          # few repeats, a smoke run
 
 The model is `build_world_model("acvg", 64, 2, **cpu preset model.kwargs)` (configs/preset/cpu.yaml), in
@@ -19,6 +20,8 @@ Two tables:
 
 Every variant's frames are compared with the fp32 NCHW rollout (max |difference| in the tables).
 `--write` replaces the "Imagination" section of benchmarks/results.md and writes results_imagination.json.
+With `--device cuda` the speed table is measured on the GPU (times after `torch.cuda.synchronize`; the levers,
+which are the CPU's, are skipped) into its own section, "Imagination on CUDA", and results_imagination_cuda.json.
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ sys.path.insert(0, str(HERE))
 from acvg_rl.data.transforms import flow_maps  # noqa: E402
 from acvg_rl.world_model import ACVGWorldModel, build_world_model  # noqa: E402
 from bench_world_model_step import plain_rollout  # noqa: E402
-from machine import machine_header  # noqa: E402
+from machine import check_device, device_header, synchronize  # noqa: E402
 from results_page import write_section  # noqa: E402
 
 CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
@@ -55,11 +58,12 @@ VARIANTS = {"fp32": (None, False), "fp32+cl": (None, True), "bf16": (torch.bfloa
             "bf16+cl": (torch.bfloat16, True)}
 
 
-def make_model(channels_last: bool) -> ACVGWorldModel:
+def make_model(channels_last: bool, device: str | torch.device = "cpu") -> ACVGWorldModel:
     torch.manual_seed(0)
     wm = build_world_model("acvg", SIZE, 2, **OmegaConf.to_container(CPU_PRESET.model.kwargs)).eval()
     with torch.no_grad():  # a trained-looking warp head (it starts at zero: copy-last), so the warp does work
         wm.generator.decoder.head.weight.normal_(0, 0.02)
+    wm = wm.to(device)
     return wm.to(memory_format=torch.channels_last) if channels_last else wm
 
 
@@ -118,11 +122,11 @@ def compiled(wm: ACVGWorldModel) -> ACVGWorldModel:
     return wm
 
 
-def autocast(dtype):
-    return torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext()
+def autocast(dtype, device_type: str = "cpu"):
+    return torch.autocast(device_type, dtype=dtype) if dtype is not None else contextlib.nullcontext()
 
 
-def time_paths(paths: dict, repeats: int, warmup: int = 2) -> dict:
+def time_paths(paths: dict, repeats: int, warmup: int = 2, device: torch.device = torch.device("cpu")) -> dict:
     """{name: fn} -> {name: (median s, spread s)}, interleaved."""
     times = {name: [] for name in paths}
     for _ in range(warmup):
@@ -130,8 +134,10 @@ def time_paths(paths: dict, repeats: int, warmup: int = 2) -> dict:
             fn()
     for _ in range(repeats):
         for name, fn in paths.items():
+            synchronize(device)
             tic = time.perf_counter()
             fn()
+            synchronize(device)
             times[name].append(time.perf_counter() - tic)
     return {name: (statistics.median(ts), max(ts) - min(ts)) for name, ts in times.items()}
 
@@ -141,20 +147,21 @@ def max_diff(a: torch.Tensor, b: torch.Tensor) -> float:
 
 
 def measure_speed(args) -> list[dict]:
-    models = {cl: make_model(cl) for cl in (False, True)}
+    device = torch.device(args.device)
+    models = {cl: make_model(cl, device) for cl in (False, True)}
     rows = []
     for batch in args.batches:
-        ctx = make_context(batch)
+        ctx = make_context(batch).to(device)
         ref = models[False].rollout(ctx, T)["frame"]
         paths, diffs = {}, {}
         for name, (dtype, cl) in VARIANTS.items():
             def fn(wm=models[cl], dtype=dtype):
-                with autocast(dtype):
+                with autocast(dtype, device.type):
                     return wm.rollout(ctx, T)["frame"]
             paths[name] = fn
             diffs[name] = max_diff(fn(), ref)
         repeats = args.repeats if batch <= 16 else max(3, args.repeats // 3)
-        for name, (median, spread) in time_paths(paths, repeats, warmup=1 if batch > 16 else 2).items():
+        for name, (median, spread) in time_paths(paths, repeats, 1 if batch > 16 else 2, device).items():
             rows.append(dict(batch=batch, variant=name, ms=1e3 * median, spread_ms=1e3 * spread,
                              frames_per_s=batch * T / median, max_diff=diffs[name], repeats=repeats))
             print(f"batch {batch:3d} {name:8s} {1e3 * median:8.1f} ms (spread {1e3 * spread:.1f}) "
@@ -223,7 +230,8 @@ def measure_levers(args) -> list[dict]:
 def report(args, speed: list[dict], levers: list[dict], header: str) -> str:
     b1 = {r["variant"]: r for r in speed if r["batch"] == 1}
     best = min(b1.values(), key=lambda r: r["ms"]) if b1 else None
-    lines = [SECTION, "",
+    cuda = args.device.startswith("cuda")
+    lines = [SECTION.replace("Imagination", "Imagination on CUDA") if cuda else SECTION, "",
              f"{header}. `rollout(context, {T})` (closed loop, K={K} context frames, {T} predicted) of the "
              f"cpu-preset ACVG at {SIZE}x{SIZE}, `torch.inference_mode`, {args.threads} thread(s); median of "
              f"{args.repeats} interleaved repeats after warm-up (batch 64: a third of them), spread = max - min. "
@@ -243,8 +251,8 @@ def report(args, speed: list[dict], levers: list[dict], header: str) -> str:
                   "|---|---:|---:|---:|---:|"]
         lines += [f"| {r['label']} | {r['ms']:.1f} | {r['spread_ms']:.1f} | {r['speedup']:.2f}x | {r['max_diff']:.1e} |"
                   for r in levers]
-    lines += ["", "Reproduce: `python benchmarks/bench_imagination.py --write` (all benchmarks: "
-              "`python benchmarks/run_all.py`)", ""]
+    lines += ["", f"Reproduce: `python benchmarks/bench_imagination.py{' --device cuda' if cuda else ''} --write` "
+              "(all benchmarks: `python benchmarks/run_all.py`)", ""]
     return "\n".join(lines)
 
 
@@ -256,16 +264,18 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--compile", action="store_true", help="also measure torch.compile (tens of seconds to compile)")
     p.add_argument("--no-levers", action="store_true", help="only the speed table")
     p.add_argument("--quick", action="store_true", help="3 repeats and no thread lever: a smoke run")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (the speed table only; its own section and JSON)")
     p.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts results.md and the JSON")
     p.add_argument("--write", action="store_true", help="update results.md and write results_imagination.json")
     args = p.parse_args(argv)
     if args.quick:
         args.repeats = 3
+    device = check_device(args.device)
     torch.set_num_threads(args.threads)
-    header = machine_header(args.threads)
+    header = device_header(device, args.threads)
     with torch.inference_mode():
         speed = measure_speed(args)
-        levers = [] if args.no_levers else measure_levers(args)
+        levers = [] if args.no_levers or device.type == "cuda" else measure_levers(args)
     text = report(args, speed, levers, header + (" (--quick: few repeats)" if args.quick else ""))
     print(text)
     result = {"header": header, "quick": args.quick, "threads": args.threads, "repeats": args.repeats,
@@ -273,8 +283,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.write:
         args.results_dir.mkdir(parents=True, exist_ok=True)
         write_section(args.results_dir / "results.md", text)
-        (args.results_dir / "results_imagination.json").write_text(json.dumps(result, indent=1))
-        print(f"wrote {SECTION!r} of {args.results_dir / 'results.md'} and results_imagination.json")
+        name = "results_imagination_cuda.json" if device.type == "cuda" else "results_imagination.json"
+        (args.results_dir / name).write_text(json.dumps(result, indent=1))
+        print(f"wrote {text.splitlines()[0]!r} of {args.results_dir / 'results.md'} and {name}")
     return result
 
 

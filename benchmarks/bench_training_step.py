@@ -1,7 +1,7 @@
 """One ACVG training step per phase: float32 vs channels_last vs bf16 autocast, and the machine's ceiling.
 
     python benchmarks/bench_training_step.py [--models cpu official] [--sizes 64] [--phases generator dual]
-                                             [--repeats 5] [--threads 2] [--write]
+                                             [--repeats 5] [--threads 2] [--device cpu|cuda] [--write]
 
 Each step is the trainer's: the phase's rollout over a [B, K+T] window (batch 8, K=5, T=10), its losses
 (with the discriminator's), backward and Adam steps. Variants, measured one after the other in this process:
@@ -10,6 +10,9 @@ autocast, channels_last: what `precision=auto channels_last=true` runs on a CPU 
 The step's floating-point operations are counted with torch's FlopCounterMode; the ceiling is what this
 CPU sustains on a large 3x3 convolution (forward + backward) in each precision, measured in the same process.
 `--write` replaces the "Training step" section of benchmarks/results.md and writes results_training_step.json.
+`--device cuda` runs the same steps and ceiling on the GPU (bf16 autocast where the card supports it; times
+taken after `torch.cuda.synchronize`, with each variant's peak allocated GPU memory) into its own section,
+"Training step on CUDA", and results_training_step_cuda.json.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from acvg_rl.method.phases import PHASES, configure_trainable
 from acvg_rl.models.registry import build_discriminator
 from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import cpu_has_fast_bf16
+from machine import check_device, device_header, synchronize
 from results_page import write_section
 
 HERE = Path(__file__).resolve().parent
@@ -52,12 +56,15 @@ def model_kwargs(name: str) -> tuple[dict, dict]:
     return {}, {}  # build_world_model's and build_discriminator's defaults are the official code's
 
 
-def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
+def make_step(model: str, size: int, phase: str, dtype, channels_last: bool, device: str | torch.device = "cpu"):
+    """One training step of `phase` (a function of no arguments) on a random [BATCH, K + T] batch on `device`;
+    its `.world_model` and `.optimizers` are what it trains."""
     phase, through_generator = PHASE_CHOICES[phase]
+    device = torch.device(device)
     torch.manual_seed(0)
     wm_kwargs, d_kwargs = model_kwargs(model)
-    wm = build_world_model("acvg", size, 2, **wm_kwargs)
-    disc = build_discriminator(size, K + T, **d_kwargs)
+    wm = build_world_model("acvg", size, 2, **wm_kwargs).to(device)
+    disc = build_discriminator(size, K + T, **d_kwargs).to(device)
     if channels_last:
         wm, disc = wm.to(memory_format=torch.channels_last), disc.to(memory_format=torch.channels_last)
     params = configure_trainable(wm, PHASES[phase])
@@ -68,10 +75,11 @@ def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
     objective = ACVGObjective(wm, PHASES[phase], K, adversarial=adversarial, teacher_forcing=0.5,
                               actor_through_generator=through_generator)
     frame = torch.rand(BATCH, K + T, 3, size, size) * 2 - 1
-    batch = TensorDict(frame=frame, flow=flow_maps(frame), action=torch.rand(BATCH, K + T, 2), batch_size=[BATCH, K + T])
+    batch = TensorDict(frame=frame, flow=flow_maps(frame), action=torch.rand(BATCH, K + T, 2),
+                       batch_size=[BATCH, K + T]).to(device)
 
     def step() -> None:
-        with torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext():
+        with torch.autocast(device.type, dtype=dtype) if dtype is not None else contextlib.nullcontext():
             losses = objective(batch)
         total = sum(v for k, v in losses.items() if k.startswith("loss_"))
         for opt in opts:
@@ -81,15 +89,18 @@ def make_step(model: str, size: int, phase: str, dtype, channels_last: bool):
             losses["discriminator_loss"].backward()
         for opt in opts:
             opt.step()
+    step.world_model, step.optimizers = wm, opts  # for checks: what the step trains
     return step
 
 
-def timed(fn, repeats: int) -> tuple[float, float]:
-    fn()  # warm-up (oneDNN primitive creation)
+def timed(fn, repeats: int, device: torch.device = torch.device("cpu")) -> tuple[float, float]:
+    fn()  # warm-up (oneDNN primitive creation, cuDNN's algorithm search)
     times = []
     for _ in range(repeats):
+        synchronize(device)
         tic = time.perf_counter()
         fn()
+        synchronize(device)
         times.append(time.perf_counter() - tic)
     return statistics.median(times), (max(times) - min(times))
 
@@ -100,16 +111,16 @@ def flops_of(fn) -> int:
     return counter.get_total_flops()
 
 
-def conv_ceiling(dtype, repeats: int) -> float:
+def conv_ceiling(dtype, repeats: int, device: torch.device = torch.device("cpu")) -> float:
     """FLOP/s of a 3x3, 128 -> 128 channel convolution on [8, 128, 32, 32] (forward + backward, channels_last)."""
-    conv = torch.nn.Conv2d(128, 128, 3, padding=1).to(memory_format=torch.channels_last)
-    x = torch.randn(8, 128, 32, 32).to(memory_format=torch.channels_last).requires_grad_(True)
+    conv = torch.nn.Conv2d(128, 128, 3, padding=1).to(device, memory_format=torch.channels_last)
+    x = torch.randn(8, 128, 32, 32, device=device).to(memory_format=torch.channels_last).requires_grad_(True)
 
     def run() -> None:
-        with torch.autocast("cpu", dtype=dtype) if dtype is not None else contextlib.nullcontext():
+        with torch.autocast(device.type, dtype=dtype) if dtype is not None else contextlib.nullcontext():
             y = conv(x)
         y.float().sum().backward()
-    return flops_of(run) / timed(run, repeats)[0]
+    return flops_of(run) / timed(run, repeats, device)[0]
 
 
 def main() -> None:
@@ -119,48 +130,60 @@ def main() -> None:
     parser.add_argument("--phases", nargs="+", default=["generator", "dual"], choices=list(PHASE_CHOICES))
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (a GPU; its own section and JSON)")
     parser.add_argument("--write", action="store_true")
     parser.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts results.md and the JSON")
     args = parser.parse_args()
+    device = check_device(args.device)
+    cuda = device.type == "cuda"
     torch.set_num_threads(args.threads)
     torch.set_flush_denormal(True)
-    bf16_ok = cpu_has_fast_bf16()
+    bf16_ok = torch.cuda.is_bf16_supported() if cuda else cpu_has_fast_bf16()
     variants = {k: v for k, v in VARIANTS.items() if bf16_ok or v[0] is None}
-    ceiling = {"fp32": conv_ceiling(None, args.repeats)}
+    ceiling = {"fp32": conv_ceiling(None, args.repeats, device)}
     if bf16_ok:
-        ceiling["bf16"] = conv_ceiling(torch.bfloat16, args.repeats)
+        ceiling["bf16"] = conv_ceiling(torch.bfloat16, args.repeats, device)
     rows = []
     for model in args.models:
         for size in args.sizes:
             for phase in args.phases:
-                flops = flops_of(make_step(model, size, phase, None, False))
+                flops = flops_of(make_step(model, size, phase, None, False, device))
                 base = None
                 for name, (dtype, cl) in variants.items():
-                    median, spread = timed(make_step(model, size, phase, dtype, cl), args.repeats)
+                    step = make_step(model, size, phase, dtype, cl, device)
+                    if cuda:
+                        torch.cuda.reset_peak_memory_stats(device)
+                    median, spread = timed(step, args.repeats, device)
                     base = base or median
                     peak = ceiling["bf16" if dtype is not None else "fp32"]
                     rows.append(dict(model=model, size=size, phase=phase, variant=name, seconds=median,
                                      spread=spread, clips_per_s=BATCH / median, speedup=base / median,
                                      gflop=flops / 1e9, ceiling_fraction=flops / median / peak))
+                    if cuda:
+                        rows[-1]["peak_gpu_mib"] = torch.cuda.max_memory_allocated(device) / 2**20
+                    del step
                     print(f"{model:9s} {size:4d} {phase:9s} {name:8s} {median:7.3f} s (spread {spread:.3f}) "
                           f"x{base / median:4.2f}  {flops / median / 1e9:6.1f} GFLOP/s", flush=True)
-    header = (f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, torch "
-              f"{torch.__version__}, native bf16: {bf16_ok}, flush-denormal on; batch {BATCH}, K={K}, T={T}; "
+    where = device_header(device, args.threads) if cuda else \
+        f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}"
+    header = (f"{where}, native bf16: {bf16_ok}{'' if cuda else ', flush-denormal on'}; batch {BATCH}, K={K}, T={T}; "
               f"median of {args.repeats} steps after one warm-up (spread = max - min). Ceiling: 3x3 conv "
               f"128->128 @32x32 fwd+bwd, fp32 {ceiling['fp32'] / 1e9:.1f} GFLOP/s"
               + (f", bf16 {ceiling['bf16'] / 1e9:.1f} GFLOP/s" if bf16_ok else ""))
-    lines = ["## Training step (bench_training_step.py)", "", header, "",
-             "| model | size | phase | variant | s / step | spread | clips / s | speed-up vs fp32 | GFLOP / step | of ceiling |",
-             "|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+    memory = " peak GPU MiB |" if cuda else ""
+    lines = [f"## Training step{' on CUDA' if cuda else ''} (bench_training_step.py)", "", header, "",
+             "| model | size | phase | variant | s / step | spread | clips / s | speed-up vs fp32 | GFLOP / step | of ceiling |"
+             + memory, "|---|---:|---|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if cuda else "")]
     lines += [f"| {r['model']} | {r['size']} | {r['phase']} | {r['variant']} | {r['seconds']:.3f} | {r['spread']:.3f} | "
               f"{r['clips_per_s']:.1f} | {r['speedup']:.2f}x | {r['gflop']:.2f} | {100 * r['ceiling_fraction']:.1f}% |"
-              for r in rows]
-    lines += ["", "Reproduce: `python benchmarks/bench_training_step.py --write`", ""]
+              + (f" {r['peak_gpu_mib']:.0f} |" if cuda else "") for r in rows]
+    lines += ["", f"Reproduce: `python benchmarks/bench_training_step.py{' --device cuda' if cuda else ''} --write`", ""]
     print("\n".join(lines))
     if args.write:
         args.results_dir.mkdir(parents=True, exist_ok=True)
         write_section(args.results_dir / "results.md", "\n".join(lines))
-        (args.results_dir / "results_training_step.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
+        name = "results_training_step_cuda.json" if cuda else "results_training_step.json"
+        (args.results_dir / name).write_text(json.dumps({"header": header, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

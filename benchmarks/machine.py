@@ -40,3 +40,29 @@ def machine_header(threads: int | None = None) -> str:
     i = machine_info(threads)
     return (f"{i['model']} ({', '.join(i['flags']) or 'no flags of note'}), {i['logical_cpus']} logical CPUs, "
             f"{i['threads']} thread(s), torch {i['torch']}, {i['date']}")
+
+
+def check_device(device: str) -> torch.device:
+    """`device` as a torch.device, or SystemExit with what is missing (a CUDA run on a machine without one)."""
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise SystemExit(f"error: --device {device}: torch {torch.__version__} sees no CUDA device here "
+                         f"(torch.version.cuda = {torch.version.cuda}); run it on a GPU machine")
+    if dev.type not in ("cpu", "cuda"):
+        raise SystemExit(f"error: --device {device}: expected cpu or cuda")
+    return dev
+
+
+def device_header(device: torch.device, threads: int | None = None) -> str:
+    """machine_header for the CPU; for a GPU its name, memory and CUDA version, then the host's header."""
+    if device.type != "cuda":
+        return machine_header(threads)
+    props = torch.cuda.get_device_properties(device)
+    return (f"{props.name} ({props.total_memory / 2**30:.0f} GiB, CUDA {torch.version.cuda}, bf16: "
+            f"{torch.cuda.is_bf16_supported()}), host: {machine_header(threads)}")
+
+
+def synchronize(device: torch.device) -> None:
+    """Wait for the device's queued work, so that a wall-clock time covers it (a no-op on the CPU)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)

@@ -4,6 +4,8 @@
     python benchmarks/run_all.py --quick             # few repeats, small sizes: a smoke run, written to a
                                                      # temporary folder (or --results-dir) unless --in-place
     python benchmarks/run_all.py --only imagination sampling
+    python benchmarks/run_all.py --device cuda       # on a GPU: the training step and imagination, their own
+                                                     # sections ("... on CUDA") and results_cuda.json
 
 Each benchmark runs in its own process (its own thread settings, no memory carried over) and writes its
 section of results.md and its results_<name>.json; this script then puts the machine header and the
@@ -43,6 +45,8 @@ BENCHMARKS = {
     "official": ("bench_official.py", [], ["--phases", "generator", "--steps", "1", "--threads", "1"],
                  "results_official.json"),
 }
+#: the benchmarks that run on a GPU with --device cuda, and the JSON each writes there
+CUDA_JSON = {"training_step": "results_training_step_cuda.json", "imagination": "results_imagination_cuda.json"}
 TOP = "# Benchmark results"
 
 
@@ -63,7 +67,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--results-dir", type=Path, default=None,
                    help="where results.md and the JSON files go (default: benchmarks/, or a temporary folder with --quick)")
     p.add_argument("--in-place", action="store_true", help="with --quick: write into benchmarks/ anyway")
+    p.add_argument("--device", default="cpu", help="cuda: only the benchmarks that run on a GPU, on it")
     args = p.parse_args(argv)
+    cuda = args.device.startswith("cuda")
+    if cuda:
+        from machine import check_device
+        check_device(args.device)
+        args.only = [name for name in args.only if name in CUDA_JSON]
     if args.results_dir is None:
         args.results_dir = Path(tempfile.mkdtemp(prefix="acvg_bench_")) if args.quick and not args.in_place else HERE
     args.results_dir.mkdir(parents=True, exist_ok=True)
@@ -79,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
         script, full, quick, json_name = BENCHMARKS[name]
         command = [sys.executable, str(HERE / script), *(quick if args.quick else full), "--write",
                    "--results-dir", str(args.results_dir)]
+        if cuda:
+            command += ["--device", args.device]
+            json_name = CUDA_JSON[name]
         print(f"== {name}: {' '.join(command[1:])}", flush=True)
         tic = time.perf_counter()
         done = subprocess.run(command, env=env, cwd=HERE.parent, check=False)
@@ -94,9 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         combined["benchmarks"][name] = entry
     header = machine_header(None)
     header = re.sub(r", \d+ thread\(s\)", "", header)  # each benchmark states its own threads
-    write_top(results, header, args.quick)
-    (args.results_dir / "results.json").write_text(json.dumps(combined, indent=1))
-    print(f"wrote {results} and {args.results_dir / 'results.json'}" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    if not cuda:  # the page's top line is the CPU run's; a GPU run's header is in its own sections
+        write_top(results, header, args.quick)
+    combined_path = args.results_dir / ("results_cuda.json" if cuda else "results.json")
+    combined_path.write_text(json.dumps(combined, indent=1))
+    print(f"wrote {results} and {combined_path}" + (f"; failed: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
 
 

@@ -1,0 +1,38 @@
+"""The benchmarks' device plumbing: the same training step on any device, and a clear error without CUDA."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from bench_training_step import make_step, timed  # noqa: E402
+from machine import check_device, device_header  # noqa: E402
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_the_training_step_trains_on_the_device_it_is_given(device):
+    torch.set_num_threads(1)
+    step = make_step("cpu", 32, "generator", None, False, device)
+    params = [p for opt in step.optimizers for group in opt.param_groups for p in group["params"]]
+    assert params and all(p.device.type == device for p in step.world_model.parameters())
+    before = [p.detach().clone() for p in params]
+    seconds, spread = timed(step, 1, torch.device(device))
+    assert seconds > 0 and spread >= 0
+    assert any(not torch.equal(b, p.detach()) for b, p in zip(before, params))
+
+
+def test_a_cuda_run_without_cuda_is_a_one_line_error():
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    with pytest.raises(SystemExit, match="--device cuda: torch .* sees no CUDA device here"):
+        check_device("cuda")
+    with pytest.raises(SystemExit, match="expected cpu or cuda"):
+        check_device("meta")
+    assert check_device("cpu") == torch.device("cpu")
+    assert "logical CPUs" in device_header(torch.device("cpu"), 1)
