@@ -41,6 +41,7 @@ BENCHMARKS = {
     "world_model_step": ("bench_world_model_step.py", [], ["--repeats", "2", "--horizon", "5"],
                          "results_world_model_step.json"),
     "render": ("bench_render.py", [], ["--quick"], "results_render.json"),
+    "planning": ("bench_planning.py", [], ["--decisions", "4", "--warmup", "2"], "results_planning.json"),
     # needs the official code's TF venv (../shared/official-baseline/README.md); fails with that message if absent
     "official": ("bench_official.py", [], ["--phases", "generator", "--steps", "1", "--threads", "1"],
                  "results_official.json"),

@@ -33,7 +33,7 @@ from acvg_rl.data.errors import DataError
 from acvg_rl.data.transforms import float_to_frames
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.world_model import build_world_model
-from acvg_rl.training.setup import resolve_device
+from acvg_rl.training.setup import resolve_autocast, resolve_device
 
 
 @hydra.main(config_path="../configs", config_name="control", version_base="1.3")
@@ -58,6 +58,8 @@ def check_config(cfg: DictConfig) -> None:
         bad("mpc.context", cfg.mpc.context, "an integer >= 2 (K-1 frames warm the model up, the K-th is now)")
     if cfg.mpc.top_k > cfg.mpc.candidates:
         bad("mpc.top_k", cfg.mpc.top_k, f"at most mpc.candidates={cfg.mpc.candidates}")
+    if cfg.precision not in ("fp32", "auto", "bf16"):
+        bad("precision", cfg.precision, "fp32, auto or bf16")
     for planner in cfg.planners:
         if planner not in PLANNERS:
             bad("planners", list(cfg.planners), f"a list of {', '.join(PLANNERS)}")
@@ -76,6 +78,7 @@ def control(cfg: DictConfig) -> dict:
     if cfg.num_threads:
         torch.set_num_threads(int(cfg.num_threads))
     device = resolve_device(cfg.device)
+    autocast_dtype = resolve_autocast(cfg.precision, device)  # the imagined steps only; the real env is the env
 
     models: dict[str, Any] = {}
     for run in cfg.runs:
@@ -104,7 +107,8 @@ def control(cfg: DictConfig) -> dict:
             score = GoalViewScore(**OmegaConf.to_container(cfg.score))
             mpc = {k: v for k, v in OmegaConf.to_container(cfg.mpc).items()}
             controllers[f"MPC {name} ({planner})"] = MPCController(
-                model, planner, low, high, normalizers, score=score, device=device, **mpc)
+                model, planner, low, high, normalizers, score=score, device=device, autocast_dtype=autocast_dtype,
+                **mpc)
     if "random" in cfg.references:
         controllers["random"] = RandomController(low, high)
     if "scripted" in cfg.references:

@@ -80,6 +80,19 @@ def test_mpc_loop_runs_end_to_end_on_the_real_env(planner):
     assert s["episodes"] == 2 and 0 <= s["success_rate"] <= 1 and s["latency_ms_mean"] > 0
 
 
+def test_mpc_in_bf16_plans_in_a_bf16_imagination_and_acts_in_range():
+    env = make_goal_env(32, max_steps=3)
+    controller = _mpc(_debug_model(), env, autocast_dtype=torch.bfloat16)
+    assert controller.imagination.autocast_dtype == torch.bfloat16
+    controller.imagine = True
+    result = run_episode(env, controller, control_seeds(0, 1)[0])
+    assert 1 <= result.steps <= 3
+    assert controller.imagined.dtype == torch.float32  # the env's specs hold under autocast
+    space = env._env.action_space
+    actions = torch.stack(controller.actions) * torch.as_tensor(space.high)
+    assert (actions.abs() <= torch.as_tensor(space.high) + 1e-5).all()
+
+
 def test_the_context_holds_the_last_real_frames_and_actions():
     env = make_goal_env(32, max_steps=6)
     controller = _mpc(build_world_model("copy_last", 32, 2), env)
@@ -155,6 +168,7 @@ def test_control_recipe_writes_the_table(tmp_path):
     ("planners=[ilqr]", "planners=['ilqr']: expected a list of cem, mppi"),
     ("references=[oracle]", "references=['oracle']"),
     ("mpc.top_k=9", "mpc.top_k=9: expected at most mpc.candidates=8"),
+    ("precision=fp16", "precision=fp16: expected fp32, auto or bf16"),
     ("runs=[/nonexistent/run]", "/nonexistent/run: no model.pt"),
 ])
 def test_control_recipe_bad_config_is_one_line(override, message, tmp_path):

@@ -77,6 +77,20 @@ def test_env_rollout_equals_model_rollout(name):
         torch.testing.assert_close(torch.cat([closed["frame"][:, :1], closed["next", "frame"]], 1), ref["frame"])
 
 
+def test_bf16_autocast_env_keeps_its_float32_specs_and_runs_the_model_in_bf16():
+    wm = build_variant("acvg")
+    ctx, future = make_context(2), torch.randn(2, T, 2).clamp(-2, 2)
+    fast = ImaginationEnv(wm, ctx, autocast_dtype=torch.bfloat16)
+    with torch.no_grad():
+        check_env_specs(fast)
+        got = fast.rollout(T - 1, GivenActions(future))
+        ref = ImaginationEnv(wm, ctx).rollout(T - 1, GivenActions(future))
+    for key in ("frame", ("next", "frame"), ("next", "latent"), ("next", "generator", "velocity_h0")):
+        assert got[key].dtype == torch.float32, key
+    diff = (got["next", "frame"] - ref["next", "frame"]).abs().max().item()
+    assert 0 < diff < 0.1  # bf16 rounding: the model did run in bf16, and stays close to fp32
+
+
 def test_reward_reset_and_policy_module():
     wm = build_world_model("acvg", image_size=S, **TINY).eval()
     goal = torch.zeros(3, S, S)

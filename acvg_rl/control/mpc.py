@@ -75,13 +75,16 @@ class MPCController:
     `action_scale` (per dimension, a fraction) of the real action range, e.g. (1, 0.35): full speed
     range, turn rates up to 0.35 * 2.84 rad/s (CEM's first samples are N(0, 1), so a full turn range
     would mostly spin).
+
+    `autocast_dtype` (e.g. torch.bfloat16) runs the model's imagined steps under autocast (`ImaginationEnv`).
     """
 
     def __init__(self, model: ACVGWorldModel, planner: str, action_low: Sequence[float], action_high: Sequence[float],
                  action_normalizers: Sequence[float], score: GoalViewScore | None = None, context: int = 5,
                  horizon: int = 3, candidates: int = 8, top_k: int = 3, optim_steps: int = 2,
                  temperature: float = 10.0, speed_weight: float = 0.5,
-                 action_scale: Sequence[float] = (1.0, 0.35), device: torch.device | str = "cpu") -> None:
+                 action_scale: Sequence[float] = (1.0, 0.35), device: torch.device | str = "cpu",
+                 autocast_dtype: torch.dtype | None = None) -> None:
         if context < 2:
             raise ValueError(f"context must be >= 2 (K-1 frames warm the model up, the K-th is the current one), "
                              f"got {context}")
@@ -98,7 +101,7 @@ class MPCController:
         bound = torch.minimum(low.abs(), high.abs()) / self.normalizers * scale
         self.score = score if score is not None else GoalViewScore()
         self.imagination = ImaginationEnv(model, batch_size=[], action_bound=bound.tolist(), reward_fn=self.score,
-                                          device=self.device)
+                                          device=self.device, autocast_dtype=autocast_dtype)
         self.env = TransformedEnv(self.imagination, ForwardSpeedBonus(speed_weight, float(bound[0])))
         self.planner = make_planner(planner, self.env, horizon, candidates, top_k, optim_steps, temperature)
         self.imagined: torch.Tensor | None = None  # x~_{t+1} under the chosen action, when `imagine` is set

@@ -12,6 +12,7 @@ Imagination never terminates; the reward is `reward_fn(x~_{t+1})`, 0 by default.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 
 import torch
@@ -41,6 +42,9 @@ class ImaginationEnv(ModelBasedEnvBase):
         action_bound: b or per-dimension (b_1, ..., b_m): the action spec is [-b, b] (RoAM: 2.2).
         reward_fn: frame [*, 3, H, W] -> reward [*] or [*, 1]; None gives 0.
         device: defaults to the model's device.
+        autocast_dtype: run the model under `torch.autocast` with this dtype (torch.bfloat16: an MPC decision
+            1.44x faster at one thread, 1.28x at two, on a CPU with AMX: benchmarks/results.md, "Planning");
+            what the env returns stays float32, as its specs say. None (the default): the model's precision.
 
     Keys: observations "frame" x~_t (in [-1, 1]), "flow" o~_t, "held_action" a_{K-1}, "latent" chi~_t,
     "action_pred" a~_t (with an actor) and the recurrent ("generator", *) / ("actor", *) tensors
@@ -63,6 +67,7 @@ class ImaginationEnv(ModelBasedEnvBase):
         action_bound: float | Sequence[float] = ROAM_ACTION_BOUND,
         reward_fn: Callable[[torch.Tensor], torch.Tensor] | None = None,
         device: torch.device | str | None = None,
+        autocast_dtype: torch.dtype | None = None,
     ) -> None:
         if device is None:
             param = next(world_model.parameters(), None)
@@ -73,6 +78,7 @@ class ImaginationEnv(ModelBasedEnvBase):
                          allow_done_after_reset=True)
         self.model = world_model
         self.reward_fn = reward_fn
+        self.autocast_dtype = autocast_dtype
         self._context = None
         if context is not None:
             self.set_context(context)
@@ -108,7 +114,8 @@ class ImaginationEnv(ModelBasedEnvBase):
             raise RuntimeError("ImaginationEnv needs a context to reset from: pass a tensordict with a 'context' "
                                "entry (batch [*, K], keys 'frame', 'flow', 'action') or call set_context(context)")
         check_context(context, self.model.image_channels, self.model.image_size, self.model.action_dim)
-        state = self.model.init_state(context.to(self.device))
+        with self._autocast():
+            state = self._as_float32(self.model.init_state(context.to(self.device)))
         done = torch.zeros(*state.batch_size, 1, dtype=torch.bool, device=self.device)
         state.set("done", done)
         state.set("terminated", done.clone())
@@ -118,7 +125,8 @@ class ImaginationEnv(ModelBasedEnvBase):
         check_action(tensordict.get("action", None), tensordict.get("frame").shape[:-3], -self._action_bound,
                      self._action_bound)
         # = self.world_model(tensordict)["next"] (the step module's forward), without copying the tensordict
-        nxt = self.world_model.transition(tensordict)
+        with self._autocast():
+            nxt = self._as_float32(self.world_model.transition(tensordict))
         frame = nxt.get("frame")
         batch = frame.shape[:-3]
         if self.reward_fn is None:
@@ -130,6 +138,17 @@ class ImaginationEnv(ModelBasedEnvBase):
         nxt.set("done", done)
         nxt.set("terminated", done.clone())
         return nxt
+
+    def _autocast(self):
+        if self.autocast_dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.autocast_dtype)
+
+    def _as_float32(self, state: TensorDictBase) -> TensorDictBase:
+        """Autocast's lower-precision outputs back to the specs' float32."""
+        if self.autocast_dtype is None:
+            return state
+        return state.apply(lambda t: t.float() if t.is_floating_point() and t.dtype != torch.float32 else t)
 
     def any_done(self, tensordict) -> bool:
         """Imagination never terminates (and this avoids a device sync)."""
