@@ -43,7 +43,7 @@ BENCHMARKS = {
     "render": ("bench_render.py", [], ["--quick"], "results_render.json"),
     "planning": ("bench_planning.py", [], ["--decisions", "4", "--warmup", "2"], "results_planning.json"),
     # needs the official code's TF venv (../shared/official-baseline/README.md); fails with that message if absent
-    "official": ("bench_official.py", [], ["--phases", "generator", "--steps", "1", "--threads", "1"],
+    "official": ("bench_official.py", ["--rounds", "3"], ["--phases", "generator", "--steps", "1", "--threads", "1"],
                  "results_official.json"),
 }
 #: the benchmarks that run on a GPU with --device cuda, and the JSON each writes there
