@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -164,8 +163,7 @@ def main() -> None:
                     del step
                     print(f"{model:9s} {size:4d} {phase:9s} {name:8s} {median:7.3f} s (spread {spread:.3f}) "
                           f"x{base / median:4.2f}  {flops / median / 1e9:6.1f} GFLOP/s", flush=True)
-    where = device_header(device, args.threads) if cuda else \
-        f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}"
+    where = device_header(device, args.threads)  # the CPU's model and flags of note, or the GPU's name
     header = (f"{where}, native bf16: {bf16_ok}{'' if cuda else ', flush-denormal on'}; batch {BATCH}, K={K}, T={T}; "
               f"median of {args.repeats} steps after one warm-up (spread = max - min). Ceiling: 3x3 conv "
               f"128->128 @32x32 fwd+bwd, fp32 {ceiling['fp32'] / 1e9:.1f} GFLOP/s"

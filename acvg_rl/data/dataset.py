@@ -11,7 +11,7 @@ short files on disk): every file is checked against metadata.json first, then ma
 files a build writes.
 
 Each storage row is one frame: "frame" uint8 [3, H, W], "action" float32 [m], "episode" (index of the
-source episode), "clip" (global clip id, the SliceSampler's trajectory key) and "t" (frame index in the
+source episode), "clip" (global clip id: the windows never cross it) and "t" (frame index in the
 source episode, after the frame stride). Flow maps are computed from the sampled window (transforms.py).
 """
 

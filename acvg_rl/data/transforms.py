@@ -37,7 +37,7 @@ class WindowToModelInputs(Transform):
     """Turn uint8 "frame" windows into model inputs: "frame" float32 in [-1, 1] and "flow" (the first
     flow of each window zero).
 
-    Works on a [B, L] batch, or on the flat [B*L] batch a SliceSampler returns (its shape is kept, so
+    Works on a [B, L] batch, or on the flat [B*L] batch the replay buffer returns (its shape is kept, so
     the replay buffer can attach its indices; call ``.reshape(-1, slice_len)`` on the sample).
     """
 
