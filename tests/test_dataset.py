@@ -571,3 +571,18 @@ def test_action_autoregression_with_too_few_runs_in_a_clip_says_so(built):
     # 29 past actions: the clips of 50, 50 and 30 frames hold 21 + 21 + 1 runs, fewer than 59 coefficients
     with pytest.raises(DataError, match="too few to fit"):
         action_autoregression(load_storage(built, "train"), 29)
+
+
+def test_reusing_a_dataset_built_with_other_options_warns_with_both_values(built):
+    from omegaconf import OmegaConf
+
+    from acvg_rl.training.setup import prepare_dataset
+
+    data_cfg = OmegaConf.create({"format": "built", "dataset_dir": str(built)})
+    same = BuildOptions(**read_metadata(built)["options"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the options it was built with: no warning
+        assert prepare_dataset(data_cfg, same) == built
+    other = BuildOptions(**{**read_metadata(built)["options"], "train_window": same.train_window + 10})
+    with pytest.warns(UserWarning, match=rf"train_window={same.train_window + 10} \(built with {same.train_window}\)"):
+        assert prepare_dataset(data_cfg, other) == built

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from pathlib import Path
@@ -78,6 +79,12 @@ def prepare_dataset(data_cfg: Any, options: BuildOptions, seed: int = 0, progres
     metadata = read_metadata(root)
     if metadata["image_size"] != [options.image_size, options.image_size]:
         raise DataError(f"{root}: built at {metadata['image_size']}, but data.image_size is {options.image_size}")
+    built = metadata.get("options", {})
+    differ = {k: (built[k], v) for k, v in dataclasses.asdict(options).items() if k in built and built[k] != v}
+    if differ:  # reused as built: its clips are cut for the other options (e.g. a last short clip kept or not)
+        said = ", ".join(f"{k}={new} (built with {old})" for k, (old, new) in differ.items())
+        warnings.warn(f"{root} was built with other options than this job's: {said}; reusing it as built. "
+                      "For a build of this job's own, set data.dataset_dir to another folder.", stacklevel=2)
     return root
 
 
