@@ -29,7 +29,7 @@ import torch
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
-from bench_imagination import T, autocast, compiled, make_context, make_model  # noqa: E402
+from bench_imagination import T, autocast, compiled, make_context, make_model, sample_paths  # noqa: E402
 from bench_world_model_step import plain_rollout_tensors  # noqa: E402
 
 
@@ -63,15 +63,7 @@ def main(argv: list[str] | None = None) -> dict:
                 print(f"compile {label}: {time.perf_counter() - tic:.0f} s", flush=True)
                 paths[label] = fn
         diffs = {n: (fn().float() - ref).abs().max().item() for n, fn in paths.items()}
-        times = {n: [] for n in paths}
-        for _ in range(3):
-            for fn in paths.values():
-                fn()
-        for _ in range(args.repeats):
-            for n, fn in paths.items():
-                tic = time.perf_counter()
-                fn()
-                times[n].append(time.perf_counter() - tic)
+        times = sample_paths(paths, args.repeats, warmup=3)
     eager = statistics.median(times["eager"])
     out = {}
     for n, ts in times.items():

@@ -126,8 +126,8 @@ def autocast(dtype, device_type: str = "cpu"):
     return torch.autocast(device_type, dtype=dtype) if dtype is not None else contextlib.nullcontext()
 
 
-def time_paths(paths: dict, repeats: int, warmup: int = 2, device: torch.device = torch.device("cpu")) -> dict:
-    """{name: fn} -> {name: (median s, spread s)}, interleaved."""
+def sample_paths(paths: dict, repeats: int, warmup: int = 2, device: torch.device = torch.device("cpu")) -> dict:
+    """{name: fn} -> {name: [seconds of each repeat]}, interleaved, after `warmup` rounds."""
     times = {name: [] for name in paths}
     for _ in range(warmup):
         for fn in paths.values():
@@ -139,7 +139,13 @@ def time_paths(paths: dict, repeats: int, warmup: int = 2, device: torch.device 
             fn()
             synchronize(device)
             times[name].append(time.perf_counter() - tic)
-    return {name: (statistics.median(ts), max(ts) - min(ts)) for name, ts in times.items()}
+    return times
+
+
+def time_paths(paths: dict, repeats: int, warmup: int = 2, device: torch.device = torch.device("cpu")) -> dict:
+    """{name: fn} -> {name: (median s, spread s)}, interleaved."""
+    return {name: (statistics.median(ts), max(ts) - min(ts))
+            for name, ts in sample_paths(paths, repeats, warmup, device).items()}
 
 
 def max_diff(a: torch.Tensor, b: torch.Tensor) -> float:

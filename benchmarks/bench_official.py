@@ -123,8 +123,9 @@ def main() -> None:
                              "speedup_range": [min(ratios), max(ratios)],
                              "official_rss_mb": official_rss, "ours_rss_mb": ours_rss,
                              "rss_ratio": ours_rss / official_rss, "tf": refs[0].get("tf")})
+    today = machine_info(args.threads)["date"]
     for row in rows:
-        row["date"] = machine_info(args.threads)["date"]
+        row["date"] = today
     out = Path(args.results_dir)
     kept = []
     if args.write and (out / "results_official.json").exists():  # keep the rows this run did not measure
