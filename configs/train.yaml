@@ -24,6 +24,7 @@ teacher_forcing: 0.0
 
 optim:
   lr: 1.0e-4
+  actor_lr: null      # the actor's optimizer in the actor and dual phases; null: lr
   betas: [0.5, 0.999]
   grad_clip: null     # max gradient norm, null for none
   schedule: constant  # constant | cosine (each phase decays to 5% of lr)
@@ -40,8 +41,9 @@ loss:
   margin_skips_generator: false  # true (official): when the rule blocks the generator, skip its whole update
   reduction: sum      # sum over the T steps (the paper's sums) | mean (the official code's means)
   separate_gradients: false  # dual phase: true (official) = frame losses train the generator, the action loss the actor
-  actor_through_generator: true  # actor phase: false = the frozen generator runs without a graph and the action
-                                 # loss trains the actor through its own recurrence only (cheaper, as the official)
+  actor_through_generator: false # actor phase: false (official) = the frozen generator runs without a graph and the
+                                 # action loss trains the actor through its own recurrence only; true = also back
+                                 # through the imagined frames, whose closed-loop gradients explode (docs/experiments.md)
   discriminator_lr: null   # null: optim.lr
   discriminator: {}   # build_discriminator kwargs: widths, kernel_sizes, negative_slope
 

@@ -106,7 +106,7 @@ def train(cfg: DictConfig) -> None:
                         num_train_clips=train_split["clips"], epoch_unit=cfg.phases.epoch_unit)
     resolved = OmegaConf.to_yaml(cfg, resolve=True)
     config = TrainerConfig(
-        phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, betas=tuple(cfg.optim.betas),
+        phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, actor_lr=cfg.optim.actor_lr, betas=tuple(cfg.optim.betas),
         grad_clip=cfg.optim.grad_clip, lr_schedule=cfg.optim.schedule, warmup_steps=cfg.optim.warmup_steps,
         discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
         p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,

@@ -80,7 +80,7 @@ def test_actor_phase_gradients_reach_actor_through_the_frozen_generator(tmp_path
     from acvg_rl.method.objective import ACVGObjective
 
     torch.manual_seed(0)
-    losses = ACVGObjective(wm, PHASES["actor"], context_length=2)(batch_sampler()())
+    losses = ACVGObjective(wm, PHASES["actor"], context_length=2, actor_through_generator=True)(batch_sampler()())
     assert set(losses.keys()) == {"loss_action"}
     losses["loss_action"].backward()
     assert all(p.grad is None for p in wm.generator.parameters())

@@ -138,6 +138,22 @@ def test_trainer_applies_the_schedule_to_every_optimizer(tmp_path):
         assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 * 0.5)
 
 
+def test_actor_lr_sets_only_the_actors_optimizer(tmp_path):
+    wm, disc = tiny_world_model(), tiny_discriminator()
+    trainer = Trainer(wm, disc, batch_sampler(), trainer_config(phases=["dual"], steps={"dual": 2}, actor_lr=2e-4),
+                      tmp_path)
+    objective, params = trainer._setup_phase()
+    before = {name: [p.detach().clone() for p in ps] for name, ps in params.items()}
+    trainer.train_step(objective, params)
+    assert trainer.optimizers["actor"].param_groups[0]["lr"] == pytest.approx(2e-4)
+    assert trainer.optimizers["generator"].param_groups[0]["lr"] == pytest.approx(1e-3)
+    assert trainer.optimizers["discriminator"].param_groups[0]["lr"] == pytest.approx(1e-3)
+    # Adam's first step moves every weight with a gradient by about lr: the actor's 5x less
+    moved = {name: max((p - b).abs().max().item() for p, b in zip(params[name], before[name])) for name in before}
+    assert moved["actor"] == pytest.approx(2e-4, rel=0.05)
+    assert moved["generator"] == pytest.approx(1e-3, rel=0.05)
+
+
 def test_margin_rule_skipping_the_generator_freezes_the_model(tmp_path, monkeypatch):
     import acvg_rl.training.trainer as trainer_module
     monkeypatch.setattr(trainer_module, "margin_rule", lambda real, fake, margin: (True, False))

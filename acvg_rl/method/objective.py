@@ -39,10 +39,12 @@ class ACVGObjective(LossModule):
     sampling; 0: the paper's rule), drawn per window and step from torch's global RNG.
     `separate_gradients` isolates the actor in the dual phase (ACVGWorldModel.rollout's isolate_actor): frame
     losses train the generator, the action loss the actor, as the official code's two tapes.
-    `actor_through_generator=False` isolates it in the actor phase: the frozen generator runs on detached
-    inputs (no graph is kept), so the action loss reaches the actor through its own recurrence only, not
-    back through the imagined frames; a step costs about the generator's forward pass (as the official
-    actor phase, whose generator is not on the actor's tape).
+    `actor_through_generator=False` (the default) isolates it in the actor phase: the frozen generator runs
+    on detached inputs (no graph is kept), so the action loss reaches the actor through its own recurrence
+    only, not back through the imagined frames; a step costs about the generator's forward pass (as the
+    official actor phase, whose generator is not on the actor's tape). True also sends it back through the
+    imagined frames, where the closed loop's gradients can explode (norms of 1e5 against a median of 6 in
+    the cpu preset: docs/experiments.md, "Ninth round").
     """
 
     @dataclass
@@ -61,7 +63,7 @@ class ACVGObjective(LossModule):
     def __init__(self, world_model: nn.Module, phase: Phase, context_length: int, *,
                  reconstruction: ReconstructionLoss | None = None, action: ActionLoss | None = None,
                  adversarial: AdversarialLoss | None = None, teacher_forcing: float = 0.0,
-                 separate_gradients: bool = False, actor_through_generator: bool = True) -> None:
+                 separate_gradients: bool = False, actor_through_generator: bool = False) -> None:
         super().__init__()
         if not 0.0 <= teacher_forcing <= 1.0:
             raise ValueError(f"teacher_forcing is a probability in [0, 1], got {teacher_forcing}")

@@ -104,6 +104,7 @@ def validate_config(cfg: DictConfig) -> None:
         "test_horizon": _int(1),
         "batch_size": _int(1),
         "optim.lr": _number(0, strict=True),
+        "optim.actor_lr": _optional(_number(0, strict=True)),
         "optim.grad_clip": _optional(_number(0, strict=True)),
         "optim.schedule": _one_of(*LR_SCHEDULES),
         "optim.warmup_steps": _int(0),

@@ -73,6 +73,7 @@ class TrainerConfig:
     warmup_steps: int = 0          # linear warm-up at each phase's start
     lr_min_ratio: float = 0.05
     discriminator_lr: float | None = None
+    actor_lr: float | None = None  # the actor's optimizer (actor and dual phases); None: lr
     p_l1: int = 1
     p_gdl: int = 1
     p_action: int = 2
@@ -85,7 +86,7 @@ class TrainerConfig:
     # probability that a predicted step gets the true a_t while the generator trains: one value, or per phase
     teacher_forcing: float | dict[str, float] = 0.0
     separate_gradients: bool = False  # dual phase: frame losses -> generator only, action loss -> actor only
-    actor_through_generator: bool = True  # actor phase: False = the action loss reaches the actor only
+    actor_through_generator: bool = False  # actor phase: False = the action loss reaches the actor only
     checkpoint_every: int = 500
     keep_checkpoints: int = 3
     log_every: int = 20
@@ -186,7 +187,9 @@ class Trainer:
         c, phase = self.config, PHASES[self.phase]
         params = configure_trainable(self.world_model, phase)
         use_adv = c.adversarial and phase.adversarial and self.discriminator is not None
-        self.optimizers = {name: torch.optim.Adam(ps, lr=c.lr, betas=c.betas) for name, ps in params.items() if ps}
+        lrs = {"actor": c.actor_lr or c.lr}
+        self.optimizers = {name: torch.optim.Adam(ps, lr=lrs.get(name, c.lr), betas=c.betas)
+                           for name, ps in params.items() if ps}
         if use_adv:
             self.discriminator.train()
             params["discriminator"] = list(self.discriminator.parameters())
