@@ -43,8 +43,9 @@ HERE = Path(__file__).resolve().parent
 CPU_PRESET = OmegaConf.load(HERE.parent / "configs" / "preset" / "cpu.yaml")
 K, T, BATCH = 5, 10, 8
 VARIANTS = {"fp32": (None, False), "fp32+cl": (None, True), "bf16+cl": (torch.bfloat16, True)}
-#: Steps measured beside the three phases: (phase, actor_through_generator). "actor-isolated" is the actor phase
-#: with loss.actor_through_generator=false (the action loss reaches the actor only; the generator keeps no graph).
+#: Steps measured beside the three phases: (phase, actor_through_generator). "actor" is the actor phase back
+#: through the generator (loss.actor_through_generator=true, as the rows recorded before 2026-12-18);
+#: "actor-isolated" the recipe's default since, false (the action loss reaches the actor only; no generator graph).
 PHASE_CHOICES = {**{name: (name, True) for name in PHASES}, "actor-isolated": ("actor", False)}
 
 
