@@ -1,11 +1,11 @@
 runs:
-- runs/compare/acvg
-- runs/compare/acvg_fa
-- runs/compare/acpnet
-- runs/compare/vanet
-- runs/compare/mcnet
+- runs/compare_clean/acvg
+- runs/compare_clean/acvg_fa
+- runs/compare_clean/acpnet
+- runs/compare_clean/vanet
+- runs/compare_clean/mcnet
 dataset: null
-out: docs/results
+out: runs/compare_clean/report
 device: auto
 num_threads: null
 context: 5

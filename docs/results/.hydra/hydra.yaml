@@ -112,12 +112,12 @@ hydra:
     hydra:
     - hydra.mode=RUN
     task:
-    - runs=[runs/compare/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
-    - out=docs/results
+    - runs=[runs/compare_clean/acvg,runs/compare_clean/acvg_fa,runs/compare_clean/acpnet,runs/compare_clean/vanet,runs/compare_clean/mcnet]
+    - out=runs/compare_clean/report
   job:
     name: evaluate
     chdir: false
-    override_dirname: out=docs/results,runs=[runs/compare/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
+    override_dirname: out=runs/compare_clean/report,runs=[runs/compare_clean/acvg,runs/compare_clean/acvg_fa,runs/compare_clean/acpnet,runs/compare_clean/vanet,runs/compare_clean/mcnet]
     id: ???
     num: ???
     config_name: evaluate
@@ -142,7 +142,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/docs/results
+    output_dir: /work/main/runs/compare_clean/report
     choices:
       hydra/env: default
       hydra/callbacks: null

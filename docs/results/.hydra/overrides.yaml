@@ -1,2 +1,2 @@
-- runs=[runs/compare/acvg,runs/compare/acvg_fa,runs/compare/acpnet,runs/compare/vanet,runs/compare/mcnet]
-- out=docs/results
+- runs=[runs/compare_clean/acvg,runs/compare_clean/acvg_fa,runs/compare_clean/acpnet,runs/compare_clean/vanet,runs/compare_clean/mcnet]
+- out=runs/compare_clean/report
