@@ -19,6 +19,7 @@ import torch
 from acvg_rl.data.dataset import iter_windows
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr
+from acvg_rl.training.checkpoint import load_checkpoint_file
 from score import run_dataset  # docs/experiments/score.py, beside this script
 
 torch.set_num_threads(1)
@@ -45,7 +46,7 @@ def main(run: str, num_windows: int = 96) -> None:
     windows = list(iter_windows(run_dataset(run), "test", window=K + T, batch_size=16, max_windows=num_windows))
     final = copy.deepcopy(model.state_dict())
     for path in sorted((Path(run) / "checkpoints").glob("ckpt_*.pt")):
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = load_checkpoint_file(path)  # the trainer's own check: its .sha256, weights_only
         model.load_state_dict(state["model"])
         print(f"{path.name} ({state['phase']}, step {state['step']}): PSNR %.3f dB, action MSE %.4f"
               % closed_loop(model, windows), flush=True)
