@@ -67,6 +67,7 @@ def test_the_shipped_configs_pass(overrides):
     ("phases.epoch_unit=frames", "phases.epoch_unit"), ("channels_last=maybe", "channels_last"),
     ("loss.separate_gradients=2", "loss.separate_gradients"),
     ("loss.actor_through_generator=maybe", "loss.actor_through_generator"),
+    ("optim.actor_lr=0", "optim.actor_lr"), ("optim.actor_lr=fast", "optim.actor_lr"),
     ("data.frame_stride=0", "data.frame_stride"), ("data.frame_stride=-1", "data.frame_stride"),
     ("data.clip_length=0", "data.clip_length"), ("data.clip_gap=-20", "data.clip_gap"),
     ("data.num_train_frames=0", "data.num_train_frames"), ("data.action_noise=-1", "data.action_noise"),
