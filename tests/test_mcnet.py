@@ -115,7 +115,7 @@ def test_cpu_preset_kwargs_build_mcnet_at_gf_8_and_roll_out():
     kwargs = OmegaConf.to_container(OmegaConf.load(ROOT / "configs" / "preset" / "cpu.yaml").model.kwargs)
     wm = build_world_model("mcnet", 64, 2, **kwargs).eval()
     gen = wm.generator
-    assert gen.widths == (8, 16, 32) and gen.motion["difference"].lstm.hidden_channels == (32,)
+    assert gen.widths == (8, 16, 32) and gen.motion["difference"].lstm.hidden_channels == (kwargs["convlstm_channels"],)
     assert not wm.action_conditioned and not wm.has_actor
     with torch.no_grad():
         out = wm.rollout(make_context(2, 3, 64), horizon=5)

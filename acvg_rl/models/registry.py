@@ -85,7 +85,8 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
 def _build_mcnet(image_size: int, action_dim: int, image_channels: int, widths=None,
                  convlstm_channels: int | None = None) -> MCNet:
     # A preset shares `widths` across models: MCNet's base width is the first (its scales are gf, 2gf, 4gf by
-    # construction, so the cpu preset's 8/16/32 is exactly MCNet at gf = 8). Kernels, non-linearities and the
+    # construction: widths 8/16/32 are exactly MCNet at gf = 8; convlstm_channels, when a preset sets it, is
+    # shared too, as the cpu preset's 48 is). Kernels, non-linearities and the
     # output are MCNet's own, so output_mode, activation, convlstm_activation, norm, action_* do not apply.
     gf = 64 if widths is None else int(tuple(widths)[0])
     return MCNet(image_size=image_size, action_dim=action_dim, gf=gf, convlstm_channels=convlstm_channels,

@@ -20,10 +20,13 @@
 #   three seeds +0.52 / +0.23 / +0.10 dB in closed loop, an oracle gap over 2 dB in 3 of 4 runs, higher SSIM far ahead
 #   (docs/experiments.md, "Fifth round"). The actor phase is as long as the generator's: with 300 of 900
 #   generator iterations, whether the actor learnt anything depended on the batches it drew.
+# - the bottleneck at 1/8 resolution is 48 channels wide (widths 8/16/48, ConvLSTM 48; 32 before 2026-12-18):
+#   +0.10 dB on average over six seeds paired with 8/16/32 (-0.06 to +0.24), never behind in SSIM, an oracle gap
+#   of 2 dB in four of the six, at about 1.1x the training time (docs/experiments.md, "Tenth round").
 model:
   kwargs:
-    widths: [8, 16, 32]
-    convlstm_channels: 32
+    widths: [8, 16, 48]
+    convlstm_channels: 48
     convlstm_activation: tanh
     activation: leaky_relu
     output_mode: warp
