@@ -1,11 +1,11 @@
 runs:
-- runs/compare_clean/acvg
-- runs/compare_clean/acvg_fa
-- runs/compare_clean/acpnet
-- runs/compare_clean/vanet
-- runs/compare_clean/mcnet
+- runs/compare_w48/acvg
+- runs/compare_w48/acvg_fa
+- runs/compare_w48/acpnet
+- runs/compare_w48/vanet
+- runs/compare_w48/mcnet
 dataset: null
-out: runs/compare_clean/report
+out: docs/results
 device: auto
 num_threads: null
 context: 5

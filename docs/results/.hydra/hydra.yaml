@@ -112,12 +112,12 @@ hydra:
     hydra:
     - hydra.mode=RUN
     task:
-    - runs=[runs/compare_clean/acvg,runs/compare_clean/acvg_fa,runs/compare_clean/acpnet,runs/compare_clean/vanet,runs/compare_clean/mcnet]
-    - out=runs/compare_clean/report
+    - runs=[runs/compare_w48/acvg,runs/compare_w48/acvg_fa,runs/compare_w48/acpnet,runs/compare_w48/vanet,runs/compare_w48/mcnet]
+    - out=docs/results
   job:
     name: evaluate
     chdir: false
-    override_dirname: out=runs/compare_clean/report,runs=[runs/compare_clean/acvg,runs/compare_clean/acvg_fa,runs/compare_clean/acpnet,runs/compare_clean/vanet,runs/compare_clean/mcnet]
+    override_dirname: out=docs/results,runs=[runs/compare_w48/acvg,runs/compare_w48/acvg_fa,runs/compare_w48/acpnet,runs/compare_w48/vanet,runs/compare_w48/mcnet]
     id: ???
     num: ???
     config_name: evaluate
@@ -142,7 +142,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/runs/compare_clean/report
+    output_dir: /work/main/docs/results
     choices:
       hydra/env: default
       hydra/callbacks: null

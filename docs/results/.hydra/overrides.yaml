@@ -1,2 +1,2 @@
-- runs=[runs/compare_clean/acvg,runs/compare_clean/acvg_fa,runs/compare_clean/acpnet,runs/compare_clean/vanet,runs/compare_clean/mcnet]
-- out=runs/compare_clean/report
+- runs=[runs/compare_w48/acvg,runs/compare_w48/acvg_fa,runs/compare_w48/acpnet,runs/compare_w48/vanet,runs/compare_w48/mcnet]
+- out=docs/results
