@@ -4,9 +4,12 @@
                                              [--repeats 5] [--threads 2] [--device cpu|cuda] [--write]
 
 Each step is the trainer's: the phase's rollout over a [B, K+T] window (batch 8, K=5, T=10), its losses
-(with the discriminator's), backward and Adam steps. Variants, measured one after the other in this process:
+(with the discriminator's), backward and Adam steps. Variants, measured in this process:
 `fp32` (plain NCHW, the baseline every ratio is against), `fp32+cl` (channels_last), `bf16+cl` (bf16
 autocast, channels_last: what `precision=auto channels_last=true` runs on a CPU with AVX512-BF16 or AMX).
+On a CPU the variants of one (model, size, phase) are timed interleaved, one step of each in turn, so that a
+machine whose speed drifts during the run slows them alike and their ratios hold (on a GPU one after the
+other, for each variant's own peak memory).
 The step's floating-point operations are counted with torch's FlopCounterMode; the ceiling is what this
 CPU sustains on a large 3x3 convolution (forward + backward) in each precision, measured in the same process.
 `--write` replaces the "Training step" section of benchmarks/results.md and writes results_training_step.json.
@@ -105,6 +108,22 @@ def timed(fn, repeats: int, device: torch.device = torch.device("cpu")) -> tuple
     return statistics.median(times), (max(times) - min(times))
 
 
+def timed_interleaved(fns: dict, repeats: int, device: torch.device = torch.device("cpu")) -> dict:
+    """{name: (median, spread)} of each function, timed in turns: one warm-up each, then `repeats` rounds of
+    one call of each, so that a drift of the machine's speed falls on every function alike."""
+    times = {name: [] for name in fns}
+    for fn in fns.values():
+        fn()  # warm-up
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            synchronize(device)
+            tic = time.perf_counter()
+            fn()
+            synchronize(device)
+            times[name].append(time.perf_counter() - tic)
+    return {name: (statistics.median(t), max(t) - min(t)) for name, t in times.items()}
+
+
 def flops_of(fn) -> int:
     with FlopCounterMode(display=False) as counter:
         fn()
@@ -148,25 +167,34 @@ def main() -> None:
         for size in args.sizes:
             for phase in args.phases:
                 flops = flops_of(make_step(model, size, phase, None, False, device))
-                base = None
-                for name, (dtype, cl) in variants.items():
-                    step = make_step(model, size, phase, dtype, cl, device)
-                    if cuda:
+                measured, peaks = {}, {}
+                if cuda:  # one variant after the other, for each variant's own peak memory
+                    for name, (dtype, cl) in variants.items():
+                        step = make_step(model, size, phase, dtype, cl, device)
                         torch.cuda.reset_peak_memory_stats(device)
-                    median, spread = timed(step, args.repeats, device)
+                        measured[name] = timed(step, args.repeats, device)
+                        peaks[name] = torch.cuda.max_memory_allocated(device) / 2**20
+                        del step
+                else:
+                    steps = {name: make_step(model, size, phase, dtype, cl, device)
+                             for name, (dtype, cl) in variants.items()}
+                    measured = timed_interleaved(steps, args.repeats, device)
+                    del steps
+                base = None
+                for name in variants:
+                    median, spread = measured[name]
                     base = base or median
-                    peak = ceiling["bf16" if dtype is not None else "fp32"]
+                    peak = ceiling["bf16" if variants[name][0] is not None else "fp32"]
                     rows.append(dict(model=model, size=size, phase=phase, variant=name, seconds=median,
                                      spread=spread, clips_per_s=BATCH / median, speedup=base / median,
                                      gflop=flops / 1e9, ceiling_fraction=flops / median / peak))
                     if cuda:
-                        rows[-1]["peak_gpu_mib"] = torch.cuda.max_memory_allocated(device) / 2**20
-                    del step
+                        rows[-1]["peak_gpu_mib"] = peaks[name]
                     print(f"{model:9s} {size:4d} {phase:9s} {name:8s} {median:7.3f} s (spread {spread:.3f}) "
                           f"x{base / median:4.2f}  {flops / median / 1e9:6.1f} GFLOP/s", flush=True)
     where = device_header(device, args.threads)  # the CPU's model and flags of note, or the GPU's name
     header = (f"{where}, native bf16: {bf16_ok}{'' if cuda else ', flush-denormal on'}; batch {BATCH}, K={K}, T={T}; "
-              f"median of {args.repeats} steps after one warm-up (spread = max - min). Ceiling: 3x3 conv "
+              f"median of {args.repeats} steps after one warm-up{'' if cuda else ', the variants in turns'} (spread = max - min). Ceiling: 3x3 conv "
               f"128->128 @32x32 fwd+bwd, fp32 {ceiling['fp32'] / 1e9:.1f} GFLOP/s"
               + (f", bf16 {ceiling['bf16'] / 1e9:.1f} GFLOP/s" if bf16_ok else ""))
     memory = " peak GPU MiB |" if cuda else ""
