@@ -39,6 +39,7 @@ from acvg_rl.method.phases import PHASES, configure_trainable
 from acvg_rl.models.registry import build_discriminator
 from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import cpu_has_fast_bf16
+from bench_imagination import time_paths  # {name: fn} timed in turns
 from machine import check_device, device_header, synchronize
 from results_page import write_section
 
@@ -108,22 +109,6 @@ def timed(fn, repeats: int, device: torch.device = torch.device("cpu")) -> tuple
     return statistics.median(times), (max(times) - min(times))
 
 
-def timed_interleaved(fns: dict, repeats: int, device: torch.device = torch.device("cpu")) -> dict:
-    """{name: (median, spread)} of each function, timed in turns: one warm-up each, then `repeats` rounds of
-    one call of each, so that a drift of the machine's speed falls on every function alike."""
-    times = {name: [] for name in fns}
-    for fn in fns.values():
-        fn()  # warm-up
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            synchronize(device)
-            tic = time.perf_counter()
-            fn()
-            synchronize(device)
-            times[name].append(time.perf_counter() - tic)
-    return {name: (statistics.median(t), max(t) - min(t)) for name, t in times.items()}
-
-
 def flops_of(fn) -> int:
     with FlopCounterMode(display=False) as counter:
         fn()
@@ -178,7 +163,7 @@ def main() -> None:
                 else:
                     steps = {name: make_step(model, size, phase, dtype, cl, device)
                              for name, (dtype, cl) in variants.items()}
-                    measured = timed_interleaved(steps, args.repeats, device)
+                    measured = time_paths(steps, args.repeats, warmup=1, device=device)
                     del steps
                 base = None
                 for name in variants:

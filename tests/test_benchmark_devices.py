@@ -9,7 +9,8 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from bench_training_step import make_step, timed, timed_interleaved  # noqa: E402
+from bench_imagination import time_paths  # noqa: E402
+from bench_training_step import make_step, timed  # noqa: E402
 from machine import check_device, device_header  # noqa: E402
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -41,6 +42,6 @@ def test_a_cuda_run_without_cuda_is_a_one_line_error():
 def test_interleaved_timing_calls_the_variants_in_turns_after_one_warm_up_each():
     calls = []
     fns = {name: (lambda name=name: calls.append(name)) for name in ("fp32", "fp32+cl", "bf16+cl")}
-    measured = timed_interleaved(fns, 3)
+    measured = time_paths(fns, 3, warmup=1)  # as bench_training_step times its variants
     assert calls == ["fp32", "fp32+cl", "bf16+cl"] * 4  # the warm-ups, then three rounds
     assert set(measured) == set(fns) and all(m >= 0 and s >= 0 for m, s in measured.values())
