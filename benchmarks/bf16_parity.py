@@ -21,6 +21,7 @@ from datetime import date
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 
 from results_page import write_section
 
@@ -43,8 +44,6 @@ def train(run_dir: Path, seed: int, iterations: int, overrides: list[str]) -> No
 
 def score(run_dir: Path, windows: int) -> dict[str, float]:
     """Mean L1 and SSIM of the held-action rollout over the first `windows` test windows (float32)."""
-    from omegaconf import OmegaConf
-
     from acvg_rl.data.dataset import iter_windows
     from acvg_rl.evaluation.loading import load_run_model
     from acvg_rl.evaluation.metrics import ssim
@@ -81,8 +80,11 @@ def main() -> None:
                      **{f"rel_{m}": v for m, v in rel.items()}})
         print(json.dumps(rows[-1]), flush=True)
     ok = all(abs(r["rel_l1"]) <= 0.02 and abs(r["rel_ssim"]) <= 0.02 for r in rows)
+    model = OmegaConf.load(ROOT / args.runs / f"seed{args.seeds[0]}_fp32" / "config.yaml").model.kwargs
+    preset = (f"widths {'/'.join(map(str, model.widths))}, ConvLSTM {model.convlstm_channels}"
+              if "widths" in model else "the model's default widths")
     lines = [SECTION, "",
-             f"ACVG-fa, generator phase, {args.iterations} iterations of the cpu preset on the embedded data, per seed "
+             f"ACVG-fa, generator phase, {args.iterations} iterations of the cpu preset ({preset}) on the embedded data, per seed "
              f"trained twice by the train recipe: fp32 NCHW vs bf16 autocast + channels_last (one thread each); both "
              f"scored in float32 on the first {args.windows} held-out windows (K={K} -> T={T}, last action held). "
              f"Measured {date.today().isoformat()}, torch {torch.__version__}.", "",

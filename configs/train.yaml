@@ -35,11 +35,14 @@ loss:
   p_gdl: 1            # lambda_2 (exponent of the gradient-difference term)
   p_action: 2         # lambda_a (exponent of the action error)
   flow_weight: 1.0
+  gdl_weight: 1.0     # the gradient-difference terms (frames and flows) against the L1 terms (1 in the paper)
   adversarial: true
   adversarial_weight: 1.0e-4
   margin: 0.3         # MCNet's rule for skipping discriminator / generator updates
   margin_skips_generator: false  # true (official): when the rule blocks the generator, skip its whole update
   reduction: sum      # sum over the T steps (the paper's sums) | mean (the official code's means)
+  step_weighting: uniform  # uniform (the paper) | inverse_error: each step's term by 1 / its batch-mean error
+                           # (detached, mean weight 1): the gradient of the mean log error, as average PSNR weighs frames
   separate_gradients: false  # dual phase: true (official) = frame losses train the generator, the action loss the actor
   actor_through_generator: false # actor phase: false (official) = the frozen generator runs without a graph and the
                                  # action loss trains the actor through its own recurrence only; true = also back

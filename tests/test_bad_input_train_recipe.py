@@ -63,6 +63,7 @@ def test_the_shipped_configs_pass(overrides):
     ("eval.noise.sigma=-0.2", "eval.noise.sigma"), ("eval.interval.factor=-1", "eval.interval.factor"),
     ("teacher_forcing=1.5", "teacher_forcing"), ("+teacher_forcing.warmup=1.0", "teacher_forcing"),
     ("loss.reduction=median", "loss.reduction"), ("optim.schedule=linear", "optim.schedule"),
+    ("loss.step_weighting=log", "loss.step_weighting"), ("loss.gdl_weight=-1", "loss.gdl_weight"),
     ("optim.warmup_steps=-1", "optim.warmup_steps"), ("health_every=-1", "health_every"),
     ("phases.epoch_unit=frames", "phases.epoch_unit"), ("channels_last=maybe", "channels_last"),
     ("loss.separate_gradients=2", "loss.separate_gradients"),

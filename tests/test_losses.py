@@ -69,6 +69,25 @@ def test_reconstruction_mean_reduction_divides_the_sum_by_the_horizon():
         assert mean[key].item() == pytest.approx(summed[key].item() / 4, rel=1e-5)
 
 
+def test_inverse_error_step_weighting_by_hand():
+    # One item, two steps, one pixel: errors 0.1 at step 1 and 0.3 at step 2.
+    frame = torch.zeros(1, 2, 1, 1, 1)
+    pred = torch.tensor([0.1, 0.3]).reshape(1, 2, 1, 1, 1).requires_grad_(True)
+    td = _td(frame, frame.clone(), pred, frame.clone())
+    loss = ReconstructionLoss(reduction="mean", step_weighting="inverse_error")(td)
+    # weights 1/0.1 and 1/0.3 normalized to mean 1: 1.5 and 0.5; mean of 0.15 and 0.15 -> 0.15
+    assert loss["loss_frame"].item() == pytest.approx(0.15)
+    loss["loss_frame"].backward()
+    # the gradient is d/de of mean(log e) up to the scale: each step by 1 / its error (3 : 1 here)
+    assert pred.grad.flatten().tolist() == pytest.approx([0.75, 0.25])
+    # equal errors: the plain mean
+    even = _td(frame, frame.clone(), torch.full_like(frame, 0.2), frame.clone())
+    assert ReconstructionLoss(reduction="mean", step_weighting="inverse_error")(even)["loss_frame"].item() \
+        == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="step_weighting"):
+        ReconstructionLoss(step_weighting="log")
+
+
 @pytest.mark.parametrize(
     "real, fake, expected",
     [

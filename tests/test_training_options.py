@@ -138,6 +138,15 @@ def test_trainer_applies_the_schedule_to_every_optimizer(tmp_path):
         assert opt.param_groups[0]["lr"] == pytest.approx(1e-3 * 0.5)
 
 
+def test_trainer_builds_the_reconstruction_loss_it_is_configured_with(tmp_path):
+    wm, disc = tiny_world_model(), tiny_discriminator()
+    config = trainer_config(phases=["generator"], steps={"generator": 1}, gdl_weight=0.25,
+                            step_weighting="inverse_error", loss_reduction="mean")
+    objective, _ = Trainer(wm, disc, batch_sampler(), config, tmp_path)._setup_phase()
+    rec = objective.reconstruction
+    assert (rec.weight_gdl, rec.step_weighting, rec.reduction) == (0.25, "inverse_error", "mean")
+
+
 def test_actor_lr_sets_only_the_actors_optimizer(tmp_path):
     wm, disc = tiny_world_model(), tiny_discriminator()
     trainer = Trainer(wm, disc, batch_sampler(), trainer_config(phases=["dual"], steps={"dual": 2}, actor_lr=2e-4),

@@ -20,6 +20,7 @@ from omegaconf.errors import InterpolationResolutionError, MissingMandatoryValue
 from acvg_rl.data.dataset import IMAGE_SIZE_RANGE
 from acvg_rl.data.sources import FORMATS
 from acvg_rl.models.registry import ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE, build_networks
+from acvg_rl.method.reconstruction_loss import STEP_WEIGHTINGS
 from acvg_rl.training.trainer import LR_SCHEDULES
 
 PHASES = ("generator", "actor", "dual")
@@ -111,6 +112,7 @@ def validate_config(cfg: DictConfig) -> None:
         "teacher_forcing": (_probability_or_per_phase, "a probability in [0, 1], or one per phase "
                                                        "({generator: p, actor: p, dual: p})"),
         "loss.reduction": _one_of("sum", "mean"),
+        "loss.step_weighting": _one_of(*STEP_WEIGHTINGS),
         "loss.margin_skips_generator": _BOOL,
         "loss.separate_gradients": _BOOL,
         "loss.actor_through_generator": _BOOL,
@@ -119,6 +121,7 @@ def validate_config(cfg: DictConfig) -> None:
         "loss.p_gdl": _number(0, strict=True),
         "loss.p_action": _number(0, strict=True),
         "loss.flow_weight": _number(0, strict=False),
+        "loss.gdl_weight": _number(0, strict=False),
         "loss.adversarial": _BOOL,
         "loss.adversarial_weight": _number(0, strict=False),
         "loss.margin": _number(0, strict=False),

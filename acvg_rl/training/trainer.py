@@ -78,11 +78,13 @@ class TrainerConfig:
     p_gdl: int = 1
     p_action: int = 2
     flow_weight: float = 1.0
+    gdl_weight: float = 1.0          # the gradient-difference terms (frames and flows) against the L1 terms
     adversarial: bool = True
     adversarial_weight: float = 1e-4
     margin: float = 0.3
     margin_skips_generator: bool = False  # official: a blocked adversarial term skips the whole model update
     loss_reduction: str = "sum"    # sum over the T steps (paper) | mean (official code)
+    step_weighting: str = "uniform"  # uniform (paper) | inverse_error: each step by 1 / its error (log-error gradient)
     # probability that a predicted step gets the true a_t while the generator trains: one value, or per phase
     teacher_forcing: float | dict[str, float] = 0.0
     separate_gradients: bool = False  # dual phase: frame losses -> generator only, action loss -> actor only
@@ -203,8 +205,8 @@ class Trainer:
             self._pending_optimizers = None
         objective = ACVGObjective(
             self.world_model, phase, c.context,
-            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight,
-                                              reduction=c.loss_reduction),
+            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight, weight_gdl=c.gdl_weight,
+                                              reduction=c.loss_reduction, step_weighting=c.step_weighting),
             action=ActionLoss(p=c.p_action, reduction=c.loss_reduction),
             adversarial=AdversarialLoss(self.discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
             teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,
