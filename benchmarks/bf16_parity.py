@@ -92,8 +92,19 @@ def main() -> None:
              "|---:|---:|---:|---:|---:|---:|---:|"]
     lines += [f"| {r['seed']} | {r['fp32_l1']:.4f} | {r['bf16_l1']:.4f} | {100 * r['rel_l1']:+.2f}% | "
               f"{r['fp32_ssim']:.4f} | {r['bf16_ssim']:.4f} | {100 * r['rel_ssim']:+.2f}% |" for r in rows]
-    lines += ["", f"**Within 2% in L1 and SSIM for every seed: {'yes' if ok else 'no'}.**", "",
-              "Reproduce: `python benchmarks/bf16_parity.py --write` (trains 2 x 3 short runs, ~30 min on 2 cores)", ""]
+    outside = [f"seed {r['seed']} {m.upper()} {100 * r[f'rel_{m}']:+.2f}% (bf16 "
+               f"{'better' if (r[f'rel_{m}'] < 0) == (m == 'l1') else 'worse'})"
+               for r in rows for m in ("l1", "ssim") if abs(r[f"rel_{m}"]) > 0.02]
+    # how far fp32 runs of different seeds land apart: the scale a 2% criterion is read against
+    spread = {m: (max(r[f"fp32_{m}"] for r in rows) - min(r[f"fp32_{m}"] for r in rows))
+              / (sum(r[f"fp32_{m}"] for r in rows) / len(rows)) for m in ("l1", "ssim")}
+    verdict = "yes" if ok else "no: " + ", ".join(outside)
+    lines += ["", f"**Within 2% in L1 and SSIM for every seed: {verdict}.**", "",
+              f"For scale: the fp32 runs of the {len(rows)} seeds span {100 * spread['l1']:.1f}% in L1 and "
+              f"{100 * spread['ssim']:.1f}% in SSIM (max - min over their mean).", "",
+              "Reproduce: `python benchmarks/bf16_parity.py --write` (trains 2 x 3 short runs one after the other at one "
+              "thread: about 55 minutes on the 2-core Intel machine beside another job; `--runs DIR` for a fresh set, "
+              "since runs already there are scored, not retrained)", ""]
     print("\n".join(lines))
     if args.write:
         write_section(ROOT / "benchmarks" / "results.md", "\n".join(lines))
