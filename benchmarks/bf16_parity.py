@@ -31,8 +31,25 @@ VARIANTS = {"fp32": ["precision=fp32", "channels_last=false"], "bf16": ["precisi
 K, T = 5, 20
 
 
+def stale_reason(run_dir: Path, seed: int, iterations: int) -> str | None:
+    """Why a finished run in run_dir is not the run asked for (another seed, length or cpu preset), or None."""
+    ran = OmegaConf.load(run_dir / "config.yaml")
+    preset = OmegaConf.load(ROOT / "configs" / "preset" / "cpu.yaml")
+    if ran.seed != seed or ran.phases.generator.iterations != iterations:
+        return f"seed {ran.seed}, {ran.phases.generator.iterations} iterations"
+    if ran.horizon != preset.horizon:
+        return f"horizon {ran.horizon} (the cpu preset's is {preset.horizon})"
+    for key, value in preset.model.kwargs.items():
+        if key in ran.model.kwargs and ran.model.kwargs[key] != value:
+            return f"model.kwargs.{key}={ran.model.kwargs[key]} (the cpu preset's is {value})"
+    return None
+
+
 def train(run_dir: Path, seed: int, iterations: int, overrides: list[str]) -> None:
-    if (run_dir / "model.pt").exists():
+    if (run_dir / "model.pt").exists():  # a finished run of the same setup is scored again, not retrained
+        reason = stale_reason(run_dir, seed, iterations)
+        if reason:
+            raise SystemExit(f"error: {run_dir} holds a run of another setup ({reason}); pass --runs NEW_DIR")
         return
     cmd = [sys.executable, str(ROOT / "recipes" / "train_acvg.py"), "model=acvg_fa", f"seed={seed}",
            f"phases.generator.iterations={iterations}", f"run_dir={run_dir}", "eval.enabled=false",
