@@ -61,6 +61,8 @@ ROWS = (
     ("buffer_float", "(a) the same inside the buffer (`model_inputs=True`, the transform in the buffer)"),
     ("gather", "(a) breakdown: `storage.get(index)` of the same rows (uint8 index_select only)"),
     ("draw", "(a) breakdown: `WindowSampler.sample` alone (the index draw)"),
+    ("below_buffer", "(a) breakdown: the draw + the gather without the replay buffer's `sample` layer "
+                     "(`storage.get(sampler.sample(...)[0])`, reshaped to [B, L])"),
     ("slice_u8", "(a) baseline: the same buffer with torchrl's `SliceSampler` (the trainer's sampler before "
                  "2026-12-18; the same windows)"),
     ("png_u8", "(b) PNG: `cv2.imread` + BGR->RGB + stack, uint8"),
@@ -175,6 +177,12 @@ def measure_paths(args, work: Path) -> dict:
         tic = time.perf_counter()
         png_frames, png_flow = decode_windows_float(paths, index)
         t_png_float = time.perf_counter() - tic
+        # right after a decode too, and one more decode after it, so that the next repeat's trainer sample
+        # still comes right after a decode
+        tic = time.perf_counter()
+        storage.get(buffer.sampler.sample(storage, args.batch * args.window)[0]).reshape(args.batch, args.window)
+        t_below_buffer = time.perf_counter() - tic
+        decode_windows_u8(paths, index)
         if r == 0:
             if not (torch.equal(png_u8, u8["frame"]) and torch.equal(png_frames, model_in["frame"])
                     and torch.equal(png_flow, model_in["flow"])):
@@ -182,7 +190,7 @@ def measure_paths(args, work: Path) -> dict:
         if r >= args.warmup:
             for key, dt in (("sample_u8", t_sample), ("convert", t_convert), ("trainer", t_trainer),
                             ("buffer_float", t_buffer_float), ("gather", t_gather), ("draw", t_draw),
-                            ("slice_u8", t_slice), ("png_u8", t_png_u8),
+                            ("slice_u8", t_slice), ("png_u8", t_png_u8), ("below_buffer", t_below_buffer),
                             ("png_float", t_png_float)):
                 times[key].append(dt)
     return {"train_frames": len(paths), "png_mib": png_bytes / 2**20, "build_s": build_s, "times": summarize(times)}
@@ -292,6 +300,8 @@ def report(args, paths: dict, step: dict, scaling: list[dict], header: str) -> s
               f"| trainer's uint8 sample alone / training step | {100 * med['sample_u8'] / step['median_ms']:.2f}% | |",
               f"| PNG uint8 decode / trainer's uint8 sample (same uint8 windows out) | "
               f"{med['png_u8'] / med['sample_u8']:.1f}x | >= 20x |",
+              f"| PNG uint8 decode / the draw + gather without the replay buffer's layer | "
+              f"{med['png_u8'] / med['below_buffer']:.1f}x | |",
               f"| the SliceSampler buffer's sample / the trainer's (same uint8 windows out) | "
               f"{med['slice_u8'] / med['sample_u8']:.2f}x | |",
               f"| PNG decode + conversion / trainer's sample + conversion (same float frames and flows out) | "
