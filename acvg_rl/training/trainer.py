@@ -205,8 +205,9 @@ class Trainer:
             self._pending_optimizers = None
         objective = ACVGObjective(
             self.world_model, phase, c.context,
-            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight, weight_gdl=c.gdl_weight,
-                                              reduction=c.loss_reduction, step_weighting=c.step_weighting),
+            reconstruction=ReconstructionLoss(p_l1=c.p_l1, p_gdl=c.p_gdl, weight_flow=c.flow_weight,
+                                              weight_gdl=c.gdl_weight, reduction=c.loss_reduction,
+                                              step_weighting=c.step_weighting),
             action=ActionLoss(p=c.p_action, reduction=c.loss_reduction),
             adversarial=AdversarialLoss(self.discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
             teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,

@@ -15,6 +15,7 @@ import torch
 from acvg_rl.data.dataset import iter_windows
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.evaluation.metrics import psnr
+from acvg_rl.world_model import build_world_model
 from score import run_dataset  # docs/experiments/score.py, beside this script
 
 torch.set_num_threads(2)
@@ -23,13 +24,14 @@ K, T = 5, 20
 
 
 def main(run: str, num_windows: int = 96) -> None:
-    model = load_run_model(run)[0]
+    model, record = load_run_model(run)
+    copy = build_world_model("copy_last", record["image_size"], record["action_dim"])  # the evaluation's reference
     rows = []  # (true change, |w|, model PSNR, copy-last PSNR, model PSNR at t=20, copy-last PSNR at t=20)
     with torch.no_grad():
         for w in iter_windows(run_dataset(run), "test", window=K + T, batch_size=16, max_windows=num_windows):
             ctx, fut = w[:, :K].select("frame", "flow", "action"), w[:, K:]
             pred = model.rollout(ctx, T, "closed_loop")["frame"]
-            last = w[:, K - 1]["frame"].unsqueeze(1).expand_as(fut["frame"])
+            last = copy.rollout(ctx, T, "fixed")["frame"]
             p_model, p_last = psnr(pred, fut["frame"]), psnr(last, fut["frame"])  # [B, T]
             change = (fut["frame"][:, -1] - w[:, K - 1]["frame"]).abs().flatten(1).mean(1)
             turn = fut["action"][..., 1].abs().mean(1)
