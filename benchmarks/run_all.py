@@ -42,6 +42,9 @@ BENCHMARKS = {
                          "results_world_model_step.json"),
     "render": ("bench_render.py", [], ["--quick"], "results_render.json"),
     "planning": ("bench_planning.py", [], ["--decisions", "4", "--warmup", "2"], "results_planning.json"),
+    # needs the git history (the commit the performance issue was filed on)
+    "since_filing": ("bench_since_filing.py", ["--rounds", "3"], ["--rounds", "1", "--repeats", "1", "--threads", "1"],
+                     "results_since_filing.json"),
     # needs the official code's TF venv (../shared/official-baseline/README.md); fails with that message if absent
     "official": ("bench_official.py", ["--rounds", "3"], ["--phases", "generator", "--steps", "1", "--threads", "1"],
                  "results_official.json"),
