@@ -46,7 +46,7 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 from acvg_rl.data.transforms import flow_maps  # noqa: E402
 from acvg_rl.world_model import ACVGWorldModel, build_world_model  # noqa: E402
-from bench_world_model_step import plain_rollout  # noqa: E402
+from bench_world_model_step import plain_rollout, plain_rollout_tensors  # noqa: E402
 from machine import check_device, device_header, synchronize  # noqa: E402
 from results_page import write_section  # noqa: E402
 
@@ -122,6 +122,31 @@ def compiled(wm: ACVGWorldModel) -> ACVGWorldModel:
     return wm
 
 
+class _ClosedLoop(torch.nn.Module):
+    """The whole closed loop as one module of plain tensors (what `traced` traces)."""
+
+    def __init__(self, wm: ACVGWorldModel, horizon: int) -> None:
+        super().__init__()
+        self.wm, self.horizon = wm, horizon
+
+    def forward(self, frames: torch.Tensor, flows: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        return plain_rollout_tensors(self.wm, frames, flows, actions, self.horizon)
+
+
+def traced(wm: ACVGWorldModel, context: TensorDict, horizon: int):
+    """The closed-loop rollout from `context`'s shapes traced with TorchScript (`torch.jit.trace`, the loop
+    unrolled, one graph per batch size and horizon) and frozen (the weights folded in): fp32 only, since the
+    same graph traced under bf16 autocast crashed when run (torch 2.14, this CPU). Built in about a second.
+    -> fn(context) -> predicted frames [B, horizon, 3, H, W]."""
+    import warnings
+
+    inputs = (context["frame"], context["flow"], context["action"])
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # TorchScript's deprecation and tracer warnings
+        module = torch.jit.freeze(torch.jit.trace(_ClosedLoop(wm, horizon).eval(), inputs, check_trace=False))
+    return lambda ctx: module(ctx["frame"], ctx["flow"], ctx["action"])
+
+
 def autocast(dtype, device_type: str = "cpu"):
     return torch.autocast(device_type, dtype=dtype) if dtype is not None else contextlib.nullcontext()
 
@@ -190,6 +215,10 @@ def measure_levers(args) -> list[dict]:
         "nchw": lambda: base_nchw.rollout(ctx, T)["frame"],
         "onednn": lambda: onednn.rollout(ctx, T)["frame"],
     }
+    tic = time.perf_counter()
+    script = traced(base, ctx, T)
+    print(f"TorchScript: {time.perf_counter() - tic:.1f} s to trace and freeze", flush=True)
+    paths["torchscript"] = lambda: script(ctx)
     if args.compile:
         fast = compiled(base)
         tic = time.perf_counter()
@@ -217,6 +246,8 @@ def measure_levers(args) -> list[dict]:
         "nchw": "NCHW instead of channels_last",
         "onednn": "every conv routed to oneDNN (`torch.mkldnn_convolution`, no im2col fallback)",
         "compile": "`torch.compile` (inductor, freezing) of the generator and actor forwards",
+        "torchscript": "the whole closed loop traced with TorchScript and frozen (`torch.jit.trace` + "
+                       "`torch.jit.freeze`, about a second to build; fp32: under bf16 autocast it crashed)",
         "denormal": "`torch.set_flush_denormal(True)`",
         "threads": f"{threads + 1} threads instead of {threads}",
     }
