@@ -41,7 +41,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from torchrl.data import SliceSampler, TensorDictReplayBuffer
+from torchrl.data import ReplayBuffer, SliceSampler, TensorDictReplayBuffer
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -63,6 +63,8 @@ ROWS = (
     ("draw", "(a) breakdown: `WindowSampler.sample` alone (the index draw)"),
     ("below_buffer", "(a) breakdown: the draw + the gather without the replay buffer's `sample` layer "
                      "(`storage.get(sampler.sample(...)[0])`, reshaped to [B, L])"),
+    ("plain_buffer", "(a) breakdown: torchrl's plain `ReplayBuffer` over the same storage and sampler (no "
+                     "\"index\" in the batch: `sample(return_info=True)` gives it apart)"),
     ("slice_u8", "(a) baseline: the same buffer with torchrl's `SliceSampler` (the trainer's sampler before "
                  "2026-12-18; the same windows)"),
     ("png_u8", "(b) PNG: `cv2.imread` + BGR->RGB + stack, uint8"),
@@ -144,6 +146,7 @@ def measure_paths(args, work: Path) -> dict:
         storage=storage, batch_size=args.batch * args.window,
         sampler=SliceSampler(slice_len=args.window, trajectories=storage._fields["clip"].clone(),
                              strict_length=True, cache_values=True, truncated_key=None))
+    plain_buffer = ReplayBuffer(storage=storage, sampler=buffer.sampler, batch_size=args.batch * args.window)
     times: dict[str, list[float]] = {k: [] for k, _ in ROWS}
     for r in range(args.warmup + args.repeats):
         tic = time.perf_counter()
@@ -183,6 +186,10 @@ def measure_paths(args, work: Path) -> dict:
         storage.get(buffer.sampler.sample(storage, args.batch * args.window)[0]).reshape(args.batch, args.window)
         t_below_buffer = time.perf_counter() - tic
         decode_windows_u8(paths, index)
+        tic = time.perf_counter()
+        plain_buffer.sample().reshape(args.batch, args.window)
+        t_plain = time.perf_counter() - tic
+        decode_windows_u8(paths, index)  # so that the next repeat's trainer sample comes right after a decode
         if r == 0:
             if not (torch.equal(png_u8, u8["frame"]) and torch.equal(png_frames, model_in["frame"])
                     and torch.equal(png_flow, model_in["flow"])):
@@ -191,6 +198,7 @@ def measure_paths(args, work: Path) -> dict:
             for key, dt in (("sample_u8", t_sample), ("convert", t_convert), ("trainer", t_trainer),
                             ("buffer_float", t_buffer_float), ("gather", t_gather), ("draw", t_draw),
                             ("slice_u8", t_slice), ("png_u8", t_png_u8), ("below_buffer", t_below_buffer),
+                            ("plain_buffer", t_plain),
                             ("png_float", t_png_float)):
                 times[key].append(dt)
     return {"train_frames": len(paths), "png_mib": png_bytes / 2**20, "build_s": build_s, "times": summarize(times)}
@@ -302,6 +310,8 @@ def report(args, paths: dict, step: dict, scaling: list[dict], header: str) -> s
               f"{med['png_u8'] / med['sample_u8']:.1f}x | >= 20x |",
               f"| PNG uint8 decode / the draw + gather without the replay buffer's layer | "
               f"{med['png_u8'] / med['below_buffer']:.1f}x | |",
+              f"| PNG uint8 decode / torchrl's plain `ReplayBuffer` over the same storage and sampler | "
+              f"{med['png_u8'] / med['plain_buffer']:.1f}x | |",
               f"| the SliceSampler buffer's sample / the trainer's (same uint8 windows out) | "
               f"{med['slice_u8'] / med['sample_u8']:.2f}x | |",
               f"| PNG decode + conversion / trainer's sample + conversion (same float frames and flows out) | "
