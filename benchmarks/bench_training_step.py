@@ -12,6 +12,7 @@ machine whose speed drifts during the run slows them alike and their ratios hold
 other, for each variant's own peak memory).
 The step's floating-point operations are counted with torch's FlopCounterMode; the ceiling is what this
 CPU sustains on a large 3x3 convolution (forward + backward) in each precision, measured in the same process.
+On a CPU each variant's peak RSS comes from its own fresh process (two steps; `--no-rss` skips it).
 `--write` replaces the "Training step" section of benchmarks/results.md and writes results_training_step.json.
 `--device cuda` runs the same steps and ceiling on the GPU (bf16 autocast where the card supports it; times
 taken after `torch.cuda.synchronize`, with each variant's peak allocated GPU memory) into its own section,
@@ -23,7 +24,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import resource
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -127,6 +131,43 @@ def conv_ceiling(dtype, repeats: int, device: torch.device = torch.device("cpu")
     return flops_of(run) / timed(run, repeats, device)[0]
 
 
+def peak_rss_mib() -> float:
+    """This process's peak resident set (MiB): VmHWM of /proc/self/status, which starts afresh at exec.
+    (`ru_maxrss` does not: after fork + exec it keeps the parent's RSS, here the timed variants' models.)
+    Elsewhere than Linux, ru_maxrss (KiB on Linux, bytes on macOS)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024
+
+
+def peak_rss_child(model: str, size: int, phase: str, variant: str) -> None:
+    """In a fresh process (`--rss-child`): build `variant`'s step, run it twice, print the peak RSS (MiB)
+    and the peak before the step was built (torch and the package imported)."""
+    before = peak_rss_mib()
+    dtype, channels_last = VARIANTS[variant]
+    step = make_step(model, size, phase, dtype, channels_last)
+    for _ in range(2):
+        step()
+    print("RSS " + json.dumps({"peak_mib": peak_rss_mib(), "before_mib": before}))
+
+
+def peak_rss(model: str, size: int, phase: str, variant: str, threads: int) -> dict:
+    """{"peak_mib", "before_mib"} of `variant`'s step, each in its own process (RSS is the process's: the
+    variants timed in turns in one process cannot be told apart)."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--rss-child", model, str(size), phase, variant,
+           "--threads", str(threads)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RSS ")]
+    if proc.returncode or not lines:
+        raise SystemExit(f"error: the peak-RSS run of {model} {size} {phase} {variant} failed:\n{proc.stderr[-2000:]}")
+    return json.loads(lines[-1][4:])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", nargs="+", default=["cpu", "official"], choices=["cpu", "official"])
@@ -137,11 +178,16 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu or cuda (a GPU; its own section and JSON)")
     parser.add_argument("--write", action="store_true")
     parser.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts results.md and the JSON")
+    parser.add_argument("--no-rss", action="store_true", help="skip the peak-RSS runs (one process per variant, CPU)")
+    parser.add_argument("--rss-child", nargs=4, metavar=("MODEL", "SIZE", "PHASE", "VARIANT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    device = check_device(args.device)
-    cuda = device.type == "cuda"
     torch.set_num_threads(args.threads)
     torch.set_flush_denormal(True)
+    if args.rss_child:
+        model, size, phase, variant = args.rss_child
+        return peak_rss_child(model, int(size), phase, variant)
+    device = check_device(args.device)
+    cuda = device.type == "cuda"
     bf16_ok = torch.cuda.is_bf16_supported() if cuda else cpu_has_fast_bf16()
     variants = {k: v for k, v in VARIANTS.items() if bf16_ok or v[0] is None}
     ceiling = {"fp32": conv_ceiling(None, args.repeats, device)}
@@ -175,6 +221,9 @@ def main() -> None:
                                      gflop=flops / 1e9, ceiling_fraction=flops / median / peak))
                     if cuda:
                         rows[-1]["peak_gpu_mib"] = peaks[name]
+                    elif not args.no_rss:
+                        rss = peak_rss(model, size, phase, name, args.threads)
+                        rows[-1].update(peak_rss_mib=rss["peak_mib"], rss_before_mib=rss["before_mib"])
                     print(f"{model:9s} {size:4d} {phase:9s} {name:8s} {median:7.3f} s (spread {spread:.3f}) "
                           f"x{base / median:4.2f}  {flops / median / 1e9:6.1f} GFLOP/s", flush=True)
     where = device_header(device, args.threads)  # the CPU's model and flags of note, or the GPU's name
@@ -182,13 +231,22 @@ def main() -> None:
               f"median of {args.repeats} steps after one warm-up{'' if cuda else ', the variants in turns'} (spread = max - min). Ceiling: 3x3 conv "
               f"128->128 @32x32 fwd+bwd, fp32 {ceiling['fp32'] / 1e9:.1f} GFLOP/s"
               + (f", bf16 {ceiling['bf16'] / 1e9:.1f} GFLOP/s" if bf16_ok else ""))
-    memory = " peak GPU MiB |" if cuda else ""
+    rss = not cuda and not args.no_rss
+    if rss:
+        header += ("; peak RSS: each variant's step run twice in a fresh process (torch and the package imported "
+                   "take the \"before\" part)")
+    memory = " peak GPU MiB |" if cuda else (" peak RSS MiB | of it before the step |" if rss else "")
     lines = [f"## Training step{' on CUDA' if cuda else ''} (bench_training_step.py)", "", header, "",
              "| model | size | phase | variant | s / step | spread | clips / s | speed-up vs fp32 | GFLOP / step | of ceiling |"
-             + memory, "|---|---:|---|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if cuda else "")]
+             + memory, "|---|---:|---|---|---:|---:|---:|---:|---:|---:|" + ("---:|" if cuda else "---:|---:|" if rss else "")]
+
+    def memory_cells(r: dict) -> str:
+        if cuda:
+            return f" {r['peak_gpu_mib']:.0f} |"
+        return f" {r['peak_rss_mib']:.0f} | {r['rss_before_mib']:.0f} |" if rss else ""
     lines += [f"| {r['model']} | {r['size']} | {r['phase']} | {r['variant']} | {r['seconds']:.3f} | {r['spread']:.3f} | "
               f"{r['clips_per_s']:.1f} | {r['speedup']:.2f}x | {r['gflop']:.2f} | {100 * r['ceiling_fraction']:.1f}% |"
-              + (f" {r['peak_gpu_mib']:.0f} |" if cuda else "") for r in rows]
+              + memory_cells(r) for r in rows]
     lines += ["", f"Reproduce: `python benchmarks/bench_training_step.py{' --device cuda' if cuda else ''} --write`", ""]
     print("\n".join(lines))
     if args.write:

@@ -10,7 +10,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from bench_imagination import time_paths  # noqa: E402
-from bench_training_step import make_step, timed  # noqa: E402
+from bench_training_step import make_step, peak_rss, peak_rss_mib, timed  # noqa: E402
 from machine import check_device, device_header  # noqa: E402
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -45,3 +45,14 @@ def test_interleaved_timing_calls_the_variants_in_turns_after_one_warm_up_each()
     measured = time_paths(fns, 3, warmup=1)  # as bench_training_step times its variants
     assert calls == ["fp32", "fp32+cl", "bf16+cl"] * 4  # the warm-ups, then three rounds
     assert set(measured) == set(fns) and all(m >= 0 and s >= 0 for m, s in measured.values())
+
+
+def test_a_variants_peak_rss_is_its_own_process_not_the_parents():
+    # RSS is per process, so each variant's step runs in a fresh one; after fork + exec, ru_maxrss would still
+    # hold the parent's peak. Hold 512 MiB here: the child's numbers must not contain them.
+    ballast = torch.ones(128, 1024, 1024)  # 512 MiB, touched
+    parent = peak_rss_mib()
+    rss = peak_rss("cpu", 32, "generator", "fp32", threads=1)
+    assert parent > 512 and 0 < rss["before_mib"] < rss["peak_mib"]
+    assert rss["before_mib"] < parent - 400
+    del ballast
