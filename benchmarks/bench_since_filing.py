@@ -8,12 +8,14 @@ the discriminator's, backward, Adam steps, MCNet's margin rule) of every phase, 
 process whose `import acvg_rl` is that tree's, the variants alternating over rounds:
 
 - `filing`: the code of the filing, its own cpu preset (widths 8/16/32, ConvLSTM 32, the residual output, the
-  official ReLUs, T=10), in fp32: what its `precision=auto` ran on the machine the issue was measured on (no
-  AMX; its auto took bf16 on AMX CPUs only, where its step was slower);
+  official ReLUs, T=10), in fp32: what its `precision=auto` ran on the machine the issue was measured on (an
+  AMD CPU without AMX; that code's auto took bf16 on AMX CPUs only);
 - `filing-auto`: the same under its `precision=auto` on this machine (bf16 autocast where the CPU has AMX);
 - `same-model`: today's code on the filing's model and horizon (its model kwargs and discriminator, T=10,
   its phases' objective: the paper's held-action rule, sums over T), with today's defaults
-  `precision=auto channels_last=true`: what the code alone gained;
+  `precision=auto channels_last=true`: what the code alone gained. Its actor phase is today's default, the
+  action loss through the actor's own recurrence (`loss.actor_through_generator=false`; the filing's went back
+  through the frozen generator), which is most of that phase's gain;
 - `today`: today's code and today's cpu preset as `python recipes/train_acvg.py` runs it (widths 8/16/48, the
   warp output and action head, T=20, teacher forcing, bf16 autocast + channels_last where the CPU runs bf16
   fast): the default job's step. It predicts twice the frames of the filing's (T=20 against 10), so its
