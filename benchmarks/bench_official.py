@@ -94,10 +94,6 @@ def main() -> None:
         phase, size, variant = args._ours
         _run_ours(phase, int(size), variant, args.steps, args.threads)
         return
-    sys.path.insert(0, str(HERE))
-    from machine import machine_header, machine_info
-    from results_page import write_section
-
     rows = []
     for size in args.sizes:
         for phase in args.phases:
@@ -123,6 +119,12 @@ def main() -> None:
                              "speedup_range": [min(ratios), max(ratios)],
                              "official_rss_mb": official_rss, "ours_rss_mb": ours_rss,
                              "rss_ratio": ours_rss / official_rss, "tf": refs[0].get("tf")})
+    # imported after the children ran: machine imports torch, and a child's ru_maxrss (the peak RSS both sides
+    # report) starts from the parent's RSS at fork
+    sys.path.insert(0, str(HERE))
+    from machine import machine_header, machine_info
+    from results_page import write_section
+
     today = machine_info(args.threads)["date"]
     for row in rows:
         row["date"] = today
