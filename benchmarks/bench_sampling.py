@@ -49,7 +49,7 @@ sys.path.insert(0, str(HERE))
 from acvg_rl.data.dataset import BuildOptions, build_dataset, load_storage, make_replay_buffer, sample_windows  # noqa: E402
 from acvg_rl.data.episode import Episode  # noqa: E402
 from acvg_rl.data.transforms import WindowToModelInputs, flow_maps, frames_to_float  # noqa: E402
-from machine import machine_header  # noqa: E402
+from machine import machine_header, proc_status_kib  # noqa: E402
 from results_page import write_section  # noqa: E402
 
 RESULTS = HERE / "results.md"
@@ -221,19 +221,6 @@ def measure_step(args) -> dict:
             "spread_ms": 1e3 * (max(times) - min(times)), "repeats": args.step_repeats}
 
 
-def _status_kib(*fields: str) -> dict[str, int]:
-    """Memory fields of /proc/self/status in KiB (Linux; {} elsewhere)."""
-    out = {}
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key in fields:
-                out[key] = int(value.split()[0])
-    except OSError:
-        pass
-    return out
-
-
 def scaling_child(frames: int, size: int, window: int, batch: int, repeats: int, threads: int, seed: int,
                   workdir: str | None) -> dict:
     """(d) in a fresh process: build a dataset of `frames` frames, then time `repeats` trainer samples and
@@ -243,17 +230,17 @@ def scaling_child(frames: int, size: int, window: int, batch: int, repeats: int,
     fields = ("VmRSS", "RssAnon", "RssFile")
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         root, build_s = build(Path(tmp), frames, size, window, seed)
-        before = _status_kib(*fields)
+        before = proc_status_kib(*fields)
         buffer = make_replay_buffer(root, "train", batch_size=batch, slice_len=window, model_inputs=False)
         to_model_inputs = WindowToModelInputs(window)
-        made = _status_kib(*fields)
+        made = proc_status_kib(*fields)
         times = []
         for i in range(repeats + 5):
             tic = time.perf_counter()
             to_model_inputs(sample_windows(buffer))
             if i >= 5:
                 times.append(time.perf_counter() - tic)
-        after = _status_kib(*fields)
+        after = proc_status_kib(*fields)
         train = len(buffer.storage)
     return {"frames": frames, "train_frames": train, "size": size, "build_s": build_s,
             "median_ms": 1e3 * statistics.median(times), "p90_ms": 1e3 * percentile(times, 90),

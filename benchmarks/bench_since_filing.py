@@ -85,27 +85,18 @@ def filing_model_settings(tree: Path) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- child
-def _trainer_config(cfg, TrainerConfig, names, steps, autocast_dtype):
-    """The recipe's TrainerConfig from `cfg`, for the fields this tree's TrainerConfig has."""
-    from omegaconf import OmegaConf
+def _filing_trainer_config(cfg, TrainerConfig, names, steps, device):
+    """The filing recipe's own TrainerConfig from `cfg` (recipes/train_acvg.py at 0a04283), for trees from
+    before `acvg_rl.training.setup.trainer_config`."""
+    from acvg_rl.training.setup import resolve_autocast
 
-    get = lambda path, default=None: OmegaConf.select(cfg, path, default=default)  # noqa: E731
-    values = dict(
-        phases=names, steps=steps, context=cfg.context, lr=get("optim.lr"), actor_lr=get("optim.actor_lr"),
-        betas=tuple(get("optim.betas")), grad_clip=get("optim.grad_clip"), lr_schedule=get("optim.schedule"),
-        warmup_steps=get("optim.warmup_steps"), discriminator_lr=get("loss.discriminator_lr"),
-        p_l1=get("loss.p_l1"), p_gdl=get("loss.p_gdl"), p_action=get("loss.p_action"),
-        flow_weight=get("loss.flow_weight"), gdl_weight=get("loss.gdl_weight"),
-        adversarial=get("loss.adversarial"), adversarial_weight=get("loss.adversarial_weight"),
-        margin=get("loss.margin"), margin_skips_generator=get("loss.margin_skips_generator"),
-        loss_reduction=get("loss.reduction"), step_weighting=get("loss.step_weighting"),
-        teacher_forcing=get("teacher_forcing"), separate_gradients=get("loss.separate_gradients"),
-        actor_through_generator=get("loss.actor_through_generator"),
-        checkpoint_every=10**9, log_every=10**9, health_every=0, progress=False, autocast_dtype=autocast_dtype)
-    if OmegaConf.is_config(values["teacher_forcing"]):
-        values["teacher_forcing"] = OmegaConf.to_container(values["teacher_forcing"])
-    fields = {f.name for f in dataclasses.fields(TrainerConfig)}
-    return TrainerConfig(**{k: v for k, v in values.items() if k in fields and v is not None})
+    return TrainerConfig(
+        phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, betas=tuple(cfg.optim.betas),
+        grad_clip=cfg.optim.grad_clip, discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
+        p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,
+        adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight, margin=cfg.loss.margin,
+        checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,
+        autocast_dtype=resolve_autocast(cfg.precision, device))
 
 
 def child(args) -> None:
@@ -124,7 +115,7 @@ def child(args) -> None:
         raise SystemExit(f"error: imported {acvg_rl.__file__}, not the tree {tree}")
     from acvg_rl.data.transforms import flow_maps
     from acvg_rl.models.registry import build_discriminator
-    from acvg_rl.training.setup import resolve_autocast
+    from acvg_rl.training import setup
     from acvg_rl.training.trainer import Trainer, TrainerConfig
     try:
         from acvg_rl.world_model import build_world_model
@@ -135,7 +126,7 @@ def child(args) -> None:
     torch.set_num_threads(args.threads)
     with initialize_config_dir(config_dir=str(tree / "configs"), version_base="1.3"):
         cfg = compose("train", overrides=["preset=cpu"])
-    for key, value in json.loads(args.settings).items():
+    for key, value in {**json.loads(args.settings), "precision": args.precision}.items():
         OmegaConf.update(cfg, key, value, merge=False)
     size = 64
     window = cfg.context + cfg.horizon
@@ -154,12 +145,18 @@ def child(args) -> None:
     channels_last = bool(args.channels_last) and bool(OmegaConf.select(cfg, "channels_last", default=False))
     if channels_last:
         wm, disc = wm.to(memory_format=torch.channels_last), disc.to(memory_format=torch.channels_last)
-    autocast_dtype = resolve_autocast(args.precision, torch.device("cpu"))
     frame = torch.rand(BATCH, window, 3, size, size, generator=torch.Generator().manual_seed(1)) * 2 - 1
     batch = TensorDict(frame=frame, flow=flow_maps(frame), action=torch.rand(BATCH, window, 2) * 2 - 1,
                        batch_size=[BATCH, window])
     names = list(PHASE_NAMES)
-    config = _trainer_config(cfg, TrainerConfig, names, {n: 10**6 for n in names}, autocast_dtype)
+    steps, cpu = {n: 10**6 for n in names}, torch.device("cpu")
+    config = (setup.trainer_config(cfg, names, steps, cpu) if hasattr(setup, "trainer_config")
+              else _filing_trainer_config(cfg, TrainerConfig, names, steps, cpu))
+    # timing only: no checkpoints, logs, progress bars or health measures inside the timed steps
+    quiet = {"checkpoint_every": 10**9, "log_every": 10**9, "progress": False, "health_every": 0}
+    fields = {f.name for f in dataclasses.fields(TrainerConfig)}
+    config = dataclasses.replace(config, **{k: v for k, v in quiet.items() if k in fields})
+    autocast_dtype = config.autocast_dtype
     with tempfile.TemporaryDirectory() as ckpt:
         trainer = Trainer(wm, disc, lambda: batch, config, ckpt)
         out = {"tree": str(tree), "horizon": int(cfg.horizon), "widths": list(cfg.model.kwargs.widths),

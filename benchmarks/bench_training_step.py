@@ -44,7 +44,7 @@ from acvg_rl.models.registry import build_discriminator
 from acvg_rl.world_model import build_world_model
 from acvg_rl.training.setup import cpu_has_fast_bf16
 from bench_imagination import time_paths  # {name: fn} timed in turns
-from machine import check_device, device_header, synchronize
+from machine import check_device, device_header, proc_status_kib, synchronize
 from results_page import write_section
 
 HERE = Path(__file__).resolve().parent
@@ -134,13 +134,10 @@ def conv_ceiling(dtype, repeats: int, device: torch.device = torch.device("cpu")
 def peak_rss_mib() -> float:
     """This process's peak resident set (MiB): VmHWM of /proc/self/status, which starts afresh at exec.
     (`ru_maxrss` does not: after fork + exec it keeps the parent's RSS, here the timed variants' models.)
-    Elsewhere than Linux, ru_maxrss (KiB on Linux, bytes on macOS)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
+    Elsewhere than Linux, ru_maxrss (bytes on macOS)."""
+    hwm = proc_status_kib("VmHWM").get("VmHWM")
+    if hwm is not None:
+        return hwm / 1024
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 2**20 if sys.platform == "darwin" else peak / 1024
 

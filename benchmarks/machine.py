@@ -28,6 +28,19 @@ def cpu_info() -> dict:
     return {"model": model, "flags": [f for f in FLAGS_OF_NOTE if f in flags], "logical_cpus": os.cpu_count()}
 
 
+def proc_status_kib(*fields: str) -> dict[str, int]:
+    """Memory fields of /proc/self/status (VmRSS, VmHWM, RssAnon, ...) in KiB (Linux; {} elsewhere)."""
+    out = {}
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key in fields:
+                out[key] = int(value.split()[0])
+    except OSError:
+        pass
+    return out
+
+
 def machine_info(threads: int | None = None) -> dict:
     info = cpu_info()
     info.update(torch=torch.__version__, python=platform.python_version(), date=date.today().isoformat(),

@@ -32,8 +32,8 @@ from acvg_rl.reporting.summary import format_summary
 from acvg_rl.training import distributed as D
 from acvg_rl.training.checkpoint import list_checkpoints, load_checkpoint_file
 from acvg_rl.training.config_check import ConfigError, validate_config
-from acvg_rl.training.setup import build_options, phase_steps, prepare_dataset, resolve_autocast, resolve_device
-from acvg_rl.training.trainer import Trainer, TrainerConfig, TrainingDiverged
+from acvg_rl.training.setup import build_options, phase_steps, prepare_dataset, resolve_device, trainer_config
+from acvg_rl.training.trainer import Trainer, TrainingDiverged
 
 
 @hydra.main(config_path="../configs", config_name="train", version_base="1.3")
@@ -105,21 +105,7 @@ def train(cfg: DictConfig) -> None:
     steps = phase_steps(cfg.phases, names, train_split["frames"], window, cfg.batch_size, dist.world_size,
                         num_train_clips=train_split["clips"], epoch_unit=cfg.phases.epoch_unit)
     resolved = OmegaConf.to_yaml(cfg, resolve=True)
-    config = TrainerConfig(
-        phases=names, steps=steps, context=cfg.context, lr=cfg.optim.lr, actor_lr=cfg.optim.actor_lr, betas=tuple(cfg.optim.betas),
-        grad_clip=cfg.optim.grad_clip, lr_schedule=cfg.optim.schedule, warmup_steps=cfg.optim.warmup_steps,
-        discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
-        p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,
-        gdl_weight=cfg.loss.gdl_weight,
-        adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight, margin=cfg.loss.margin,
-        margin_skips_generator=cfg.loss.margin_skips_generator, loss_reduction=cfg.loss.reduction,
-        step_weighting=cfg.loss.step_weighting,
-        teacher_forcing=cfg.teacher_forcing, separate_gradients=cfg.loss.separate_gradients,
-        actor_through_generator=cfg.loss.actor_through_generator,
-        checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,
-        health_every=cfg.health_every,
-        autocast_dtype=resolve_autocast(cfg.precision, device), extra_state={"config": resolved},
-    )
+    config = trainer_config(cfg, names, steps, device, extra_state={"config": resolved})
     logger = None
     if dist.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,7 @@ import torch
 from acvg_rl.data.dataset import BuildOptions, build_dataset, read_metadata
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.sources import iter_episodes
+from acvg_rl.training.trainer import TrainerConfig
 
 
 def resolve_device(name: str) -> torch.device:
@@ -52,6 +53,26 @@ def resolve_autocast(precision: str, device: torch.device) -> torch.dtype | None
     if device.type == "cuda":
         return torch.bfloat16 if torch.cuda.is_bf16_supported() else None
     return torch.bfloat16 if cpu_has_fast_bf16() else None
+
+
+def trainer_config(cfg: Any, phases: list[str], steps: dict[str, int], device: torch.device,
+                   extra_state: dict[str, Any] | None = None) -> TrainerConfig:
+    """The train recipe's config (configs/train.yaml, checked by `validate_config`) as the Trainer's."""
+    return TrainerConfig(
+        phases=phases, steps=steps, context=cfg.context, lr=cfg.optim.lr, actor_lr=cfg.optim.actor_lr,
+        betas=tuple(cfg.optim.betas), grad_clip=cfg.optim.grad_clip, lr_schedule=cfg.optim.schedule,
+        warmup_steps=cfg.optim.warmup_steps, discriminator_lr=cfg.loss.discriminator_lr, p_l1=cfg.loss.p_l1,
+        p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,
+        gdl_weight=cfg.loss.gdl_weight,
+        adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight, margin=cfg.loss.margin,
+        margin_skips_generator=cfg.loss.margin_skips_generator, loss_reduction=cfg.loss.reduction,
+        step_weighting=cfg.loss.step_weighting,
+        teacher_forcing=cfg.teacher_forcing, separate_gradients=cfg.loss.separate_gradients,
+        actor_through_generator=cfg.loss.actor_through_generator,
+        checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,
+        health_every=cfg.health_every,
+        autocast_dtype=resolve_autocast(cfg.precision, device), extra_state=extra_state or {},
+    )
 
 
 def build_options(data_cfg: Any, context: int, horizon: int, test_horizon: int) -> BuildOptions:
