@@ -38,6 +38,7 @@ loss:
   gdl_weight: 1.0     # the gradient-difference terms (frames and flows) against the L1 terms (1 in the paper)
   adversarial: true
   adversarial_weight: 1.0e-4
+  feature_matching_weight: 0.0  # L1 between the discriminator's activations on real and imagined clips (pix2pixHD)
   margin: 0.3         # MCNet's rule for skipping discriminator / generator updates
   margin_skips_generator: false  # true (official): when the rule blocks the generator, skip its whole update
   reduction: sum      # sum over the T steps (the paper's sums) | mean (the official code's means)
@@ -51,7 +52,10 @@ loss:
                                  # action loss trains the actor through its own recurrence only; true = also back
                                  # through the imagined frames, whose closed-loop gradients explode (docs/experiments.md)
   discriminator_lr: null   # null: optim.lr
-  discriminator: {}   # build_discriminator kwargs: widths, kernel_sizes, negative_slope
+  discriminator_kind: window  # window: one logit per clip (MCNet's) | patch: one per patch of every predicted
+                              # frame beside its predecessor, at several scales (PatchGAN, pix2pixHD)
+  discriminator: {}   # the window discriminator's build_discriminator kwargs: widths, kernel_sizes, negative_slope
+  patch_discriminator: {widths: [16, 32], scales: 2}  # the patch discriminator's: widths, scales, negative_slope
 
 # Phase lengths: iterations, or epochs (passes over the training frames) when iterations is null.
 phases:

@@ -89,8 +89,11 @@ def train(cfg: DictConfig) -> None:
         world_model.actor.set_autoregression(*action_autoregression(buffer.storage, world_model.actor.autoregression))
     discriminator = None
     if cfg.loss.adversarial:
-        disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator, resolve=True)
-        discriminator = build_discriminator(image_size, num_frames=window, **disc_kwargs).to(device)
+        kind = cfg.loss.discriminator_kind
+        disc_kwargs = OmegaConf.to_container(cfg.loss.discriminator if kind == "window" else cfg.loss.patch_discriminator,
+                                             resolve=True)
+        discriminator = build_discriminator(image_size, num_frames=window, context=cfg.context, kind=kind,
+                                            **disc_kwargs).to(device)
     if cfg.init_checkpoint:
         world_model.load_state_dict(load_checkpoint_file(cfg.init_checkpoint)["model"])
     if cfg.channels_last:  # NHWC: oneDNN's fast layout for few-channel convolutions (benchmarks/results.md)

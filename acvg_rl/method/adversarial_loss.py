@@ -37,7 +37,9 @@ class AdversarialLoss(LossModule):
     real or predicted.
 
     Returns loss_adversarial (the generator's term, `weight` * BCE(D(fake), real), 1e-4 as in the official
-    code), discriminator_loss (BCE(D(real), 1) + BCE(D(fake.detach()), 0)), and the two halves of the
+    code), with `feature_matching` > 0 loss_feature_matching (pix2pixHD's: that weight times the L1 distance
+    between the discriminator's activations on the fake clip and on the real one, averaged over its stages;
+    the discriminator must take `return_features=True`), discriminator_loss (BCE(D(real), 1) + BCE(D(fake.detach()), 0)), and the two halves of the
     latter, discriminator_loss_real and discriminator_loss_fake, undifferentiated inputs of `margin_rule`.
     loss_adversarial reaches the generator only (it runs the discriminator on detached weights) and
     discriminator_loss the discriminator only: `sum(loss_*)` trains the generator, discriminator_loss the
@@ -57,10 +59,13 @@ class AdversarialLoss(LossModule):
 
     discriminator: nn.Module
 
-    def __init__(self, discriminator: nn.Module, *, weight: float = 1e-4, margin: float = 0.3) -> None:
+    def __init__(self, discriminator: nn.Module, *, weight: float = 1e-4, margin: float = 0.3,
+                 feature_matching: float = 0.0) -> None:
         super().__init__()
+        if not feature_matching >= 0.0:
+            raise ValueError(f"feature_matching is a weight >= 0, got {feature_matching}")
         self.discriminator = discriminator
-        self.weight, self.margin = weight, margin
+        self.weight, self.margin, self.feature_matching = weight, margin, float(feature_matching)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -71,7 +76,11 @@ class AdversarialLoss(LossModule):
         real = torch.cat([context, tensordict.get(k.frame)], dim=1)
         pred = tensordict.get(k.pred_frame)
         fake = torch.cat([context, pred], dim=1)
-        logits_real = self.discriminator(real)
+        matching = self.feature_matching > 0
+        if matching:
+            logits_real, features_real = self.discriminator(real, return_features=True)
+        else:
+            logits_real = self.discriminator(real)
         logits_fake_d = self.discriminator(fake.detach())
         loss_d_real = F.binary_cross_entropy_with_logits(logits_real, torch.ones_like(logits_real))
         loss_d_fake = F.binary_cross_entropy_with_logits(logits_fake_d, torch.zeros_like(logits_fake_d))
@@ -81,13 +90,17 @@ class AdversarialLoss(LossModule):
         network = (self.discriminator.module if isinstance(self.discriminator, DistributedDataParallel)
                    else self.discriminator)
         frozen = {name: p.detach() for name, p in network.named_parameters()}
-        logits_fake_g = functional_call(network, frozen, (fake,))
+        out = {}
+        if matching:
+            logits_fake_g, features_fake = functional_call(network, frozen, (fake,), {"return_features": True})
+            distance = sum(F.l1_loss(f, r.detach()) for f, r in zip(features_fake, features_real))
+            out["loss_feature_matching"] = self.feature_matching * distance / len(features_fake)
+        else:
+            logits_fake_g = functional_call(network, frozen, (fake,))
         loss_g = F.binary_cross_entropy_with_logits(logits_fake_g, torch.ones_like(logits_fake_g))
         real_key, fake_key = DISCRIMINATOR_KEYS[1:]
-        return TensorDict(
-            {"loss_adversarial": self.weight * loss_g,
-             "discriminator_loss": loss_d_real + loss_d_fake,
-             real_key: loss_d_real.detach(),
-             fake_key: loss_d_fake.detach()},
-            batch_size=[],
-        )
+        out.update({"loss_adversarial": self.weight * loss_g,
+                    "discriminator_loss": loss_d_real + loss_d_fake,
+                    real_key: loss_d_real.detach(),
+                    fake_key: loss_d_fake.detach()})
+        return TensorDict(out, batch_size=[])

@@ -21,7 +21,7 @@ class ACVGObjective(LossModule):
 
     A TorchRL loss module: it reads a window tensordict (keys through `set_keys(frame=..., flow=...,
     action=...)`) and returns a TensorDict whose "loss_*" entries sum to the world model's objective
-    (loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl, loss_action, loss_adversarial, those the phase
+    (loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl, loss_action, loss_adversarial, loss_feature_matching, those the phase
     has), so a plain TorchRL loop works:
 
         losses = objective(batch)
@@ -112,7 +112,8 @@ class ACVGObjective(LossModule):
         if self.phase.gamma and self._has_actor:
             keys.append("loss_action")
         if self.phase.beta and self.adversarial is not None:
-            keys += ["loss_adversarial", *DISCRIMINATOR_KEYS]
+            keys += ["loss_adversarial"] + (["loss_feature_matching"] if self.adversarial.feature_matching else [])
+            keys += list(DISCRIMINATOR_KEYS)
         return keys
 
     @out_keys.setter
@@ -164,6 +165,8 @@ class ACVGObjective(LossModule):
         if self.phase.beta and self.adversarial is not None:
             adv = self.adversarial(td)
             losses["loss_adversarial"] = self.phase.beta * adv["loss_adversarial"]
+            if "loss_feature_matching" in adv.keys():
+                losses["loss_feature_matching"] = self.phase.beta * adv["loss_feature_matching"]
             for key in DISCRIMINATOR_KEYS:
                 losses[key] = adv[key]
         return TensorDict(losses, batch_size=[])

@@ -8,6 +8,7 @@ from acvg_rl.models.conv_lstm import ConvLSTM, ConvLSTMCell
 from acvg_rl.models.discriminator import Discriminator
 from acvg_rl.models.generator import FramePredictor, Generator
 from acvg_rl.models.mcnet import MCNet
+from acvg_rl.models.patch_discriminator import PatchDiscriminator
 from acvg_rl.models.registry import (
     ACTION_CONDITIONED,
     MODEL_NAMES,
@@ -32,6 +33,7 @@ __all__ = [
     "MCNet",
     "MODEL_NAMES",
     "PARAMETER_FREE",
+    "PatchDiscriminator",
     "SkipFusion",
     "build_discriminator",
     "build_networks",

@@ -48,12 +48,21 @@ class Discriminator(nn.Module):
         nn.init.normal_(self.head.weight, 0.0, 0.02)
         nn.init.zeros_(self.head.bias)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+    def forward(self, frames: torch.Tensor, return_features: bool = False):
+        """-> logits [B]; with return_features, (logits, every stage's activations)."""
         b, n, c, h, w = frames.shape
         if (n, c, h, w) != (self.num_frames, self.image_channels, self.image_size, self.image_size):
             raise ValueError(f"expected frames [B, {self.num_frames}, {self.image_channels}, {self.image_size}, "
                              f"{self.image_size}], got {list(frames.shape)}")
-        return self.head(self.features(frames.reshape(b, n * c, h, w))).squeeze(-1)
+        x = frames.reshape(b, n * c, h, w)
+        if not return_features:
+            return self.head(self.features(x)).squeeze(-1)
+        stages = []
+        for i, layer in enumerate(self.features[:-1]):  # (conv, LeakyReLU, BatchNorm, max-pool) per stage
+            x = layer(x)
+            if i % 4 == 3:
+                stages.append(x)
+        return self.head(self.features[-1](x)).squeeze(-1), stages
 
     def td_module(self, in_key: str = "frame", out_key: str = "logit") -> TensorDictModule:
         """TensorDictModule over a tensordict of batch [B] holding in_key [B, K+T, 3, H, W] -> out_key [B]."""

@@ -8,11 +8,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from torch import nn
+
 from acvg_rl.models.actor import Actor
 from acvg_rl.models.baselines import GENERATOR_VARIANTS, CopyLast, LinearExtrapolation
 from acvg_rl.models.discriminator import Discriminator
 from acvg_rl.models.generator import FramePredictor, Generator
 from acvg_rl.models.mcnet import MCNet
+from acvg_rl.models.patch_discriminator import PatchDiscriminator
 
 MODEL_NAMES: tuple[str, ...] = ("acvg", "acvg_fa", "acpnet", "vanet", "mcnet", "copy_last", "linear")
 #: Models whose predictions depend on the actions they are given.
@@ -93,7 +96,20 @@ def _build_mcnet(image_size: int, action_dim: int, image_channels: int, widths=N
                  image_channels=image_channels)
 
 
-def build_discriminator(image_size: int = 64, num_frames: int = 15, **kwargs: Any) -> Discriminator:
-    """The window discriminator: num_frames = K + T. kwargs: image_channels=3, widths=(32, 64, 32, 32),
-    kernel_sizes=(5, 5, 5, 3), negative_slope=0.2."""
-    return Discriminator(image_size=image_size, num_frames=num_frames, **kwargs)
+DISCRIMINATOR_KINDS = ("window", "patch")
+
+
+def build_discriminator(image_size: int = 64, num_frames: int = 15, context: int = 5, kind: str = "window",
+                        **kwargs: Any) -> nn.Module:
+    """The adversarial term's discriminator over a K + T window (num_frames = K + T, context = K).
+
+    kind="window": one logit per window (MCNet's, the official code's); kwargs: image_channels=3,
+    widths=(32, 64, 32, 32), kernel_sizes=(5, 5, 5, 3), negative_slope=0.2.
+    kind="patch": one logit per patch of every predicted frame beside its predecessor, at several scales
+    (`PatchDiscriminator`); kwargs: widths=(16, 32), scales=2, negative_slope=0.2, image_channels=3.
+    """
+    if kind == "window":
+        return Discriminator(image_size=image_size, num_frames=num_frames, **kwargs)
+    if kind == "patch":
+        return PatchDiscriminator(image_size=image_size, num_frames=num_frames, context=context, **kwargs)
+    raise ValueError(f"discriminator kind must be one of {DISCRIMINATOR_KINDS}, got {kind!r}")

@@ -81,6 +81,7 @@ class TrainerConfig:
     gdl_weight: float = 1.0          # the gradient-difference terms (frames and flows) against the L1 terms
     adversarial: bool = True
     adversarial_weight: float = 1e-4
+    feature_matching_weight: float = 0.0  # the discriminator's feature-matching term (0: off)
     margin: float = 0.3
     margin_skips_generator: bool = False  # official: a blocked adversarial term skips the whole model update
     loss_reduction: str = "sum"    # sum over the T steps (paper) | mean (official code)
@@ -226,7 +227,8 @@ class Trainer:
                                               weight_gdl=c.gdl_weight, reduction=c.loss_reduction,
                                               step_weighting=c.step_weighting),
             action=ActionLoss(p=c.p_action, reduction=c.loss_reduction),
-            adversarial=AdversarialLoss(discriminator, weight=c.adversarial_weight, margin=c.margin) if use_adv else None,
+            adversarial=AdversarialLoss(discriminator, weight=c.adversarial_weight, margin=c.margin,
+                                        feature_matching=c.feature_matching_weight) if use_adv else None,
             teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,
             actor_through_generator=c.actor_through_generator, input_action_noise=c.input_action_noise,
             input_action_noise_share=c.input_action_noise_share,
