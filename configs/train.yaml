@@ -38,6 +38,7 @@ loss:
   gdl_weight: 1.0     # the gradient-difference terms (frames and flows) against the L1 terms (1 in the paper)
   adversarial: true
   adversarial_weight: 1.0e-4
+  kl_weight: 1.0e-4    # a stochastic generator's (model.kwargs.stochastic_channels > 0) KL(posterior || prior), SVG's beta
   feature_matching_weight: 0.0  # L1 between the discriminator's activations on real and imagined clips (pix2pixHD)
   margin: 0.3         # MCNet's rule for skipping discriminator / generator updates
   margin_skips_generator: false  # true (official): when the rule blocks the generator, skip its whole update

@@ -21,8 +21,8 @@ class ACVGObjective(LossModule):
 
     A TorchRL loss module: it reads a window tensordict (keys through `set_keys(frame=..., flow=...,
     action=...)`) and returns a TensorDict whose "loss_*" entries sum to the world model's objective
-    (loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl, loss_action, loss_adversarial, loss_feature_matching, those the phase
-    has), so a plain TorchRL loop works:
+    (loss_frame, loss_frame_gdl, loss_flow, loss_flow_gdl, loss_kl, loss_action, loss_adversarial,
+    loss_feature_matching, those the phase has), so a plain TorchRL loop works:
 
         losses = objective(batch)
         sum(v for k, v in losses.items() if k.startswith("loss_")).backward()   # the world model's
@@ -50,6 +50,9 @@ class ACVGObjective(LossModule):
     only, not back through the imagined frames; a step costs about the generator's forward pass (as the
     official actor phase, whose generator is not on the actor's tape). True also sends it back through the
     imagined frames, where the closed loop's gradients can explode (docs/experiments.md, "Ninth round").
+    A stochastic generator (`Generator(stochastic_channels=z)`) draws its latents from the posterior given the
+    true future frames in the phases that train it, and loss_kl = `kl_weight` * KL(posterior || prior) (summed
+    over the latent's entries, reduced over the steps as the reconstruction terms) pulls its prior to them.
     """
 
     @dataclass
@@ -69,8 +72,12 @@ class ACVGObjective(LossModule):
                  reconstruction: ReconstructionLoss | None = None, action: ActionLoss | None = None,
                  adversarial: AdversarialLoss | None = None, teacher_forcing: float = 0.0,
                  separate_gradients: bool = False, actor_through_generator: bool = False,
-                 input_action_noise: float = 0.0, input_action_noise_share: float = 1.0) -> None:
+                 input_action_noise: float = 0.0, input_action_noise_share: float = 1.0,
+                 kl_weight: float = 1e-4) -> None:
         super().__init__()
+        if not kl_weight >= 0.0:
+            raise ValueError(f"kl_weight is a weight >= 0, got {kl_weight}")
+        self.kl_weight = float(kl_weight)
         if not 0.0 <= teacher_forcing <= 1.0:
             raise ValueError(f"teacher_forcing is a probability in [0, 1], got {teacher_forcing}")
         if not input_action_noise >= 0.0:
@@ -90,9 +97,18 @@ class ACVGObjective(LossModule):
         pass  # no value estimator
 
     @property
+    def _model(self) -> nn.Module:
+        return self.world_model.module if isinstance(self.world_model, DistributedDataParallel) else self.world_model
+
+    @property
     def _has_actor(self) -> bool:
-        model = self.world_model.module if isinstance(self.world_model, DistributedDataParallel) else self.world_model
-        return getattr(model, "has_actor", False)
+        return getattr(self._model, "has_actor", False)
+
+    @property
+    def _posterior(self) -> bool:
+        """Whether the rollout draws a stochastic generator's latents from its posterior (phases training it)."""
+        generator = getattr(self._model, "generator", None)
+        return bool(getattr(generator, "stochastic", False)) and self.phase.train_generator
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -109,6 +125,7 @@ class ACVGObjective(LossModule):
         keys = []
         if self.phase.beta:
             keys += ["loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl"]
+            keys += ["loss_kl"] if self._posterior else []
         if self.phase.gamma and self._has_actor:
             keys.append("loss_action")
         if self.phase.beta and self.adversarial is not None:
@@ -143,9 +160,10 @@ class ACVGObjective(LossModule):
             read.set("action", context.get("action") + sigma * torch.randn_like(context.get("action")))
             if given is not None:
                 given = given + sigma * torch.randn_like(given)
+        posterior = {"future_frames": future.get("frame")} if self._posterior else {}
         pred = self.world_model(read, horizon, action_mode=self.phase.action_mode,  # forward = rollout
                                 future_actions=given,
-                                teacher_mask=mask, isolate_actor=isolate)
+                                teacher_mask=mask, isolate_actor=isolate, **posterior)
         td = TensorDict({name: future.get(name) for name in names}, batch_size=window.shape[:1])
         td.set("context", context)
         td.set("pred", pred)
@@ -158,6 +176,10 @@ class ACVGObjective(LossModule):
         if self.phase.beta:
             for key, value in self.reconstruction(td).items():
                 losses[key] = self.phase.beta * value
+            if "kl" in td.get("pred").keys():  # [B, T] -> over the steps as the reconstruction terms, then the batch
+                kl = td.get("pred").get("kl")
+                per_window = kl.sum(1) if self.reconstruction.reduction == "sum" else kl.mean(1)
+                losses["loss_kl"] = self.phase.beta * self.kl_weight * per_window.mean()
         # loss_action before loss_adversarial: the loss_* entries in this order sum to exactly the trainer's
         # total (the likelihood terms, then the adversarial one).
         if self.phase.gamma and self._has_actor:

@@ -64,19 +64,34 @@ class FramePredictor(nn.Module):
         """Advance the state over a context step whose prediction is not needed (same state as `step`)."""
         return self.step(frame, flow, action, state)[2]
 
-    def forward(self, frame: torch.Tensor, flow: torch.Tensor, action: torch.Tensor, *state: torch.Tensor):
+    #: whether `step` samples a latent variable from a prior (then `step_with_target` is its training step)
+    stochastic: bool = False
+
+    def step_with_target(self, frame: torch.Tensor, flow: torch.Tensor, action: torch.Tensor,
+                         state: tuple[torch.Tensor, ...], target: torch.Tensor):
+        """A stochastic predictor's training step, its latent drawn from the posterior given the true
+        x_{t+1}: -> (x~_{t+1}, chi~_{t+1}, state, KL [B])."""
+        raise ValueError(f"{type(self).__name__} is not stochastic: it has no posterior step")
+
+    def forward(self, frame: torch.Tensor, flow: torch.Tensor, action: torch.Tensor, *state: torch.Tensor,
+                target: torch.Tensor | None = None):
         """Flat, tensordict-friendly step; any leading batch dims.
 
-        -> (x~_{t+1}, chi~_{t+1}, *state) or (x~_{t+1}, *state) when latent_shape is None.
+        -> (x~_{t+1}, chi~_{t+1}, *state) or (x~_{t+1}, *state) when latent_shape is None; with `target`
+        (the true x_{t+1}, stochastic generators only: `step_with_target`) the KL [*] is appended.
         """
         lead = frame.shape[:-3]
         flat = lambda x, n: x.reshape(-1, *x.shape[x.dim() - n:])  # noqa: E731
         frame, flow, action = flat(frame, 3), flat(flow, 3), flat(action, 1)
         state = tuple(flat(s, s.dim() - len(lead)) for s in state)
-        nxt, latent, new_state = self.step(frame, flow, action, state)
+        if target is None:
+            nxt, latent, new_state = self.step(frame, flow, action, state)
+        else:
+            nxt, latent, new_state, kl = self.step_with_target(frame, flow, action, state, flat(target, 3))
         unflat = lambda x: x.reshape(*lead, *x.shape[1:])  # noqa: E731
         out = (unflat(nxt),) + ((unflat(latent),) if latent is not None else ())
-        return out + tuple(unflat(s) for s in new_state)
+        out += tuple(unflat(s) for s in new_state)
+        return out if target is None else out + (unflat(kl),)
 
     def td_module(self, state_key: str = "generator") -> TensorDictModule:
         """TensorDictModule: ["frame", "flow", "action", (state_key, name)...] ->
@@ -143,6 +158,12 @@ class Generator(FramePredictor):
             repeated low-pass.
         conv_init: "xavier" (official: Glorot-uniform) or "kaiming" (He-uniform with the activation's gain)
             for the hidden convolutions of the encoders, combination, fusion and decoder.
+        stochastic_channels: z > 0 makes the generator a latent-variable model (SVG-LP, Denton & Fergus 2018,
+            with a spatial latent): each step draws z_t [z, H/8, W/8] and the combination reads it beside the
+            content and motion features, so a sample commits to one future instead of averaging over them.
+            z_t comes from a learned prior p(z_t | features_t) (a conv on those features), or, in training,
+            from the posterior q(z_t | features_t, content encoding of the true x_{t+1}); the KL between them
+            is returned by `step_with_target` (the objective's loss_kl). 0: deterministic (official).
     """
 
     def __init__(
@@ -168,6 +189,7 @@ class Generator(FramePredictor):
         warp_interpolation: str = "bilinear",
         warp_compose: bool = False,
         conv_init: str = "xavier",
+        stochastic_channels: int = 0,
     ) -> None:
         super().__init__()
         widths = tuple(int(w) for w in widths)
@@ -203,9 +225,18 @@ class Generator(FramePredictor):
         self.content = ConvEncoder(image_channels + action_channels("content", "input"), widths, encoder_kernels,
                                    activation, norm)
         n_paths = len(motion_inputs)
-        self.combination = Combination(
-            widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels, widths, kernel_size,
-            activation, norm)
+        features = widths[-1] + action_channels("content", "bottleneck") + n_paths * convlstm_channels
+        self.stochastic_channels = int(stochastic_channels)
+        if self.stochastic_channels < 0:
+            raise ValueError(f"stochastic_channels must be >= 0, got {stochastic_channels}")
+        if self.stochastic_channels:  # (mu, log variance) of z_t; zero-initialised: both start at N(0, 1)
+            z, pad = self.stochastic_channels, kernel_size // 2
+            self.prior = nn.Conv2d(features, 2 * z, kernel_size, padding=pad)
+            self.posterior = nn.Conv2d(features + widths[-1], 2 * z, kernel_size, padding=pad)
+            for conv in (self.prior, self.posterior):
+                nn.init.zeros_(conv.weight)
+                nn.init.zeros_(conv.bias)
+        self.combination = Combination(features + self.stochastic_channels, widths, kernel_size, activation, norm)
         self.fusion = SkipFusion([widths] * (1 + n_paths), widths, kernel_size, activation, norm)
         # A preset shared by every model may ask for the head: generators without an action input have none.
         action_head = bool(action_head) and self.action_conditioned
@@ -216,6 +247,9 @@ class Generator(FramePredictor):
             raise ValueError(f"conv_init must be one of {CONV_INITS}, got {conv_init!r}")
         if conv_init == "kaiming":
             kaiming_init_(self)
+            if self.stochastic_channels:
+                for conv in (self.prior, self.posterior):
+                    nn.init.zeros_(conv.weight)
         # The content and motion encoders have one shape unless the action joins one input and not the other:
         # then a step runs them as one grouped convolution per stage (same values; fewer, larger kernels).
         self.grouped_encoders = encoders_groupable([self.content, *(m.encoder for m in self.motion.values())])
@@ -294,7 +328,37 @@ class Generator(FramePredictor):
         encoded = [path.encoder(x)[0] for path, x in zip(self.motion.values(), self._motion_inputs(flow, action, state))]
         return self._recur(encoded, flow, action, state)[1] + warp_state
 
+    @property
+    def stochastic(self) -> bool:
+        return self.stochastic_channels > 0
+
+    def _latent_variable(self, features: torch.Tensor, action: torch.Tensor, target: torch.Tensor | None
+                         ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """z_t ~ the prior (target None) or the posterior given the true x_{t+1}; -> (z_t, KL(q || p) [B] or None)."""
+        prior_mu, prior_logvar = self.prior(features).float().chunk(2, dim=1)
+        prior_logvar = prior_logvar.clamp(-10.0, 10.0)
+        if target is None:
+            mu, logvar, kl = prior_mu, prior_logvar, None
+        else:
+            encoded = self.content(self._join(target, action, "content", "input"))[0]
+            mu, logvar = self.posterior(torch.cat([features, encoded], dim=1)).float().chunk(2, dim=1)
+            logvar = logvar.clamp(-10.0, 10.0)
+            kl = 0.5 * (prior_logvar - logvar + (logvar.exp() + (mu - prior_mu) ** 2) / prior_logvar.exp() - 1.0)
+            kl = kl.sum(dim=(1, 2, 3))
+        z = mu + (0.5 * logvar).exp() * torch.randn_like(mu)
+        return z.to(features.dtype), kl
+
     def step(self, frame, flow, action, state):
+        return self._step(frame, flow, action, state, None)[:3]
+
+    def step_with_target(self, frame, flow, action, state, target):
+        """A training step whose z_t is drawn from the posterior given the true next frame `target`
+        [B, 3, H, W]: -> (x~_{t+1}, chi~_{t+1}, state, KL(q || p) [B]). Only for stochastic generators."""
+        if not self.stochastic:
+            raise ValueError("step_with_target is for stochastic generators (stochastic_channels > 0)")
+        return self._step(frame, flow, action, state, target)
+
+    def _step(self, frame, flow, action, state, target):
         action = self._standardized(action)
         state, warp_state = self._split_state(state)
         inputs = [self._join(frame, action, "content", "input"), *self._motion_inputs(flow, action, state)]
@@ -307,9 +371,13 @@ class Generator(FramePredictor):
             fused = self.fusion(skips)
         motion_out, new_state = self._recur(list(bottlenecks[1:]), flow, action, state)
         content = self._join(bottlenecks[0], action, "content", "bottleneck")
-        latent = self.combination(torch.cat([content, *motion_out], dim=1))
+        features, kl = torch.cat([content, *motion_out], dim=1), None
+        if self.stochastic:
+            z, kl = self._latent_variable(features, action, target)
+            features = torch.cat([features, z], dim=1)
+        latent = self.combination(features)
         if not self.warp_compose:
-            return self.decoder(latent, fused, frame, action), latent, new_state
+            return self.decoder(latent, fused, frame, action), latent, new_state, kl
         out = self.decoder.head_output(latent, fused, frame, action)
         prediction, warp_state = compose_warp(out, frame, warp_state, self.decoder.interpolation)
-        return prediction, latent, new_state + warp_state
+        return prediction, latent, new_state + warp_state, kl

@@ -25,7 +25,7 @@ PARAMETER_FREE: tuple[str, ...] = ("copy_last", "linear")
 
 GENERATOR_KWARGS = ("widths", "encoder_kernels", "kernel_size", "convlstm_channels", "convlstm_layers",
                     "convlstm_activation", "action_join", "output_mode", "activation", "norm", "flow_scale", "action_head",
-                    "action_standardize", "warp_interpolation", "warp_compose", "conv_init")
+                    "action_standardize", "warp_interpolation", "warp_compose", "conv_init", "stochastic_channels")
 #: The shared kwargs MCNet reads (its own architecture fixes the rest; see `_build_mcnet`).
 MCNET_KWARGS = ("widths", "convlstm_channels")
 ACTOR_KWARGS = {"actor_hidden": "hidden", "actor_conv_channels": "conv_channels", "actor_mlp_widths": "mlp_widths",
@@ -49,7 +49,8 @@ def build_networks(name: str, image_size: int = 64, action_dim: int = 2,
       warp_interpolation="bilinear" | "bicubic" (how output_mode="warp" samples x_t),
       warp_compose=False (True: an imagined rollout's displacements are composed onto the last real frame,
       sampled once, instead of resampling every prediction again), conv_init="xavier" (official) | "kaiming"
-      (He-uniform with the activation's gain for the hidden convolutions).
+      (He-uniform with the activation's gain for the hidden convolutions), stochastic_channels=0 (z > 0: a
+      latent variable z_t [z, H/8, W/8] per step, from a learned prior; `Generator`).
     Actor kwargs (acvg only): actor_hidden=None (= action_dim, official), actor_conv_channels=32,
       actor_mlp_widths=(128, 64, 128, 32), actor_dropout=0.2, actor_norm="layer" | "batch" | "none",
       actor_action_bound=None (linear output) or b (b * tanh), actor_residual=False (True: a_t + change),

@@ -71,6 +71,7 @@ def validate_config(cfg: DictConfig) -> None:
         "loss.adversarial": BOOL,
         "loss.adversarial_weight": number(0, strict=False),
         "loss.feature_matching_weight": number(0, strict=False),
+        "loss.kl_weight": number(0, strict=False),
         "loss.margin": number(0, strict=False),
         "loss.discriminator_lr": optional(number(0, strict=True)),
         "loss.discriminator_kind": one_of("window", "patch"),

@@ -65,7 +65,7 @@ def trainer_config(cfg: Any, phases: list[str], steps: dict[str, int], device: t
         p_gdl=cfg.loss.p_gdl, p_action=cfg.loss.p_action, flow_weight=cfg.loss.flow_weight,
         gdl_weight=cfg.loss.gdl_weight,
         adversarial=cfg.loss.adversarial, adversarial_weight=cfg.loss.adversarial_weight,
-        feature_matching_weight=cfg.loss.feature_matching_weight, margin=cfg.loss.margin,
+        feature_matching_weight=cfg.loss.feature_matching_weight, kl_weight=cfg.loss.kl_weight, margin=cfg.loss.margin,
         margin_skips_generator=cfg.loss.margin_skips_generator, loss_reduction=cfg.loss.reduction,
         step_weighting=cfg.loss.step_weighting, input_action_noise=cfg.loss.input_action_noise,
         input_action_noise_share=cfg.loss.input_action_noise_share,

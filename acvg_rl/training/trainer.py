@@ -28,7 +28,7 @@ from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint,
 
 #: The likelihood terms of the generator's (and actor's) objective: its loss_* terms but loss_adversarial,
 #: which the margin rule may drop. The discriminator's entries (DISCRIMINATOR_KEYS) are not loss_*.
-MODEL_TERMS = ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_action")
+MODEL_TERMS = ("loss_frame", "loss_frame_gdl", "loss_flow", "loss_flow_gdl", "loss_kl", "loss_action")
 
 
 LR_SCHEDULES = ("constant", "cosine")
@@ -82,6 +82,7 @@ class TrainerConfig:
     adversarial: bool = True
     adversarial_weight: float = 1e-4
     feature_matching_weight: float = 0.0  # the discriminator's feature-matching term (0: off)
+    kl_weight: float = 1e-4        # a stochastic generator's KL(posterior || prior) term
     margin: float = 0.3
     margin_skips_generator: bool = False  # official: a blocked adversarial term skips the whole model update
     loss_reduction: str = "sum"    # sum over the T steps (paper) | mean (official code)
@@ -231,7 +232,7 @@ class Trainer:
                                         feature_matching=c.feature_matching_weight) if use_adv else None,
             teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,
             actor_through_generator=c.actor_through_generator, input_action_noise=c.input_action_noise,
-            input_action_noise_share=c.input_action_noise_share,
+            input_action_noise_share=c.input_action_noise_share, kl_weight=c.kl_weight,
         )
         for opt in self.optimizers.values():
             for group in opt.param_groups:

@@ -91,11 +91,14 @@ class ACVGWorldModel(nn.Module):
         return state_keys(self.generator, self.actor)
 
     # ------------------------------------------------------------------ stepwise API
-    def init_state(self, context: TensorDictBase, isolate_actor: bool = False) -> TensorDict:
+    def init_state(self, context: TensorDictBase, isolate_actor: bool = False,
+                   target_frame: torch.Tensor | None = None) -> TensorDict:
         """Warm up over a context of batch [*, K] and return the state at t = K (holding x~_K, a~_K).
 
         Steps 0..K-2 only advance the recurrent states (`observe`: no prediction is needed); the last
-        context step is an ordinary `step_module` step from x_{K-1}, o_{K-1} with a_{K-1}."""
+        context step is an ordinary `step_module` step from x_{K-1}, o_{K-1} with a_{K-1}.
+        target_frame: the true x_K [*, 3, H, W], for a stochastic generator's posterior step (the state
+        then holds its "kl")."""
         frames, flows, actions, lead = self._check_context(context)
         b, k = frames.shape[:2]
         gen = self.generator.init_state(b, frames.device, frames.dtype)
@@ -109,7 +112,9 @@ class ACVGWorldModel(nn.Module):
             last.set("generator", TensorDict(dict(zip(self.generator.state_names, gen)), batch_size=[b]))
         if act is not None:
             last.set("actor", TensorDict(dict(zip(self.actor.state_names, act)), batch_size=[b]))
-        state, _ = self._advance(self.step_module(isolate_actor), last, actions[:, -1])
+        if target_frame is not None:
+            target_frame = target_frame.reshape(b, *target_frame.shape[len(lead):])
+        state = self.step_module(isolate_actor).transition(last, actions[:, -1], target_frame)
         return state.reshape(*lead)
 
     def step(self, state: TensorDictBase, action: torch.Tensor | None = None,
@@ -130,19 +135,32 @@ class ACVGWorldModel(nn.Module):
         future_actions: torch.Tensor | None = None,
         teacher_mask: torch.Tensor | None = None,
         isolate_actor: bool = False,
+        future_frames: torch.Tensor | None = None,
     ) -> TensorDict:
         """Predict x~_K..x~_{K+T-1} (T = horizon) from a context of batch [*, K].
 
         teacher_mask: optional bool [*, T]; where True, the step takes a_t from `future_actions`.
         isolate_actor: see `step` (also at the last context step).
+        future_frames: the true x_K..x_{K+T-1} [*, T, 3, H, W], for a stochastic generator in training: each
+            step's latent comes from its posterior given the true next frame (without them, from its prior).
         Returns a TensorDict of batch [*, T]: "frame", "flow", "action" (paired with each frame),
-        "latent" (if any) and "action_pred" (the actor's a~_t, if there is an actor).
+        "latent" (if any), "action_pred" (the actor's a~_t, if there is an actor) and, with future_frames,
+        "kl" (each step's KL(posterior || prior)).
         """
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
-        state = self.init_state(context, isolate_actor)
+        if future_frames is not None:
+            if not self.generator.stochastic:
+                raise ValueError("future_frames feed a stochastic generator's posterior; this generator is deterministic")
+            lead = context.batch_size[:-1]
+            if tuple(future_frames.shape[:len(lead)]) != tuple(lead) or future_frames.dim() != len(lead) + 4 \
+                    or future_frames.shape[len(lead)] < horizon:
+                raise ValueError(f"future_frames must be [{', '.join(map(str, lead))}, >= {horizon}, C, H, W], "
+                                 f"got {list(future_frames.shape)}")
+        target = (lambda i: future_frames[..., i, :, :, :]) if future_frames is not None else (lambda i: None)
+        state = self.init_state(context, isolate_actor, target(0))
         lead = state.batch_size
         if action_mode == "given" or teacher_mask is not None:
             future_actions = self._check_future_actions(future_actions, lead, horizon)
@@ -156,7 +174,8 @@ class ACVGWorldModel(nn.Module):
         step = self.step_module(isolate_actor)
         # Per key, the list of its tensors over time, stacked once at the end (no per-step select or
         # TensorDict stack: docs/experiments.md, "Speed levers measured").
-        outputs = {key: [state.get(key)] for key in self._prediction_keys()}
+        keys = self._prediction_keys() + (["kl"] if future_frames is not None else [])
+        outputs = {key: [state.get(key)] for key in keys}
         actions = []
         for i in range(horizon):
             if action_mode == "given":
@@ -167,7 +186,7 @@ class ACVGWorldModel(nn.Module):
                     action = torch.where(teacher_mask[..., i, None], future_actions[..., i, :], action)
             actions.append(action)
             if i < horizon - 1:
-                state = step.transition(state, action)
+                state = step.transition(state, action, target(i + 1))
                 for key, values in outputs.items():
                     values.append(state.get(key))
         dim = len(lead)
@@ -178,9 +197,9 @@ class ACVGWorldModel(nn.Module):
 
     def forward(self, context: TensorDictBase, horizon: int, action_mode: str = "closed_loop",
                 future_actions: torch.Tensor | None = None, teacher_mask: torch.Tensor | None = None,
-                isolate_actor: bool = False) -> TensorDict:
+                isolate_actor: bool = False, future_frames: torch.Tensor | None = None) -> TensorDict:
         """Same as `rollout` (so wrappers that call the module, e.g. DDP, run the rollout)."""
-        return self.rollout(context, horizon, action_mode, future_actions, teacher_mask, isolate_actor)
+        return self.rollout(context, horizon, action_mode, future_actions, teacher_mask, isolate_actor, future_frames)
 
     def as_torchrl_world_model(self, reward=None):
         """This model as a `torchrl.modules.WorldModel` (encoder: context -> state, dynamics: the step module,

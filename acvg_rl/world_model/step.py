@@ -57,15 +57,23 @@ class WorldModelStep(TensorDictModuleBase):
             self._actor_latent_index = list(self.actor.in_keys).index(("next", "latent"))
             self._actor_out = [k[1:] for k in self.actor.out_keys]
 
-    def transition(self, tensordict: TensorDictBase, action: torch.Tensor | None = None) -> TensorDict:
+    def transition(self, tensordict: TensorDictBase, action: torch.Tensor | None = None,
+                   target_frame: torch.Tensor | None = None) -> TensorDict:
         """The state at t+1 (what `forward` writes under "next") as a new TensorDict, from the state at t and
-        a_t (`action`, default: the tensordict's "action"). The rollout's and the env's hot path."""
+        a_t (`action`, default: the tensordict's "action"). The rollout's and the env's hot path.
+
+        target_frame: the true x_{t+1}, for a stochastic generator's training step (its latent from the
+        posterior); the new state then also holds "kl", KL(posterior || prior) of the step."""
         get = tensordict.get
         action = get("action") if action is None else action
         inputs = [get(k) for k in self._generator_in]
         inputs[self._action_index] = action.detach() if self.isolate_actor else action
         nxt: dict = {}
-        for key, value in zip(self._generator_out, self.generator.module(*inputs)):
+        if target_frame is None:
+            outputs = self.generator.module(*inputs)
+        else:
+            *outputs, nxt["kl"] = self.generator.module(*inputs, target=target_frame)
+        for key, value in zip(self._generator_out, outputs):
             _put(nxt, key, value)
         nxt["flow"] = nxt["frame"] - get("frame")
         nxt["held_action"] = get("held_action")
