@@ -155,3 +155,32 @@ def test_encoders_are_not_grouped_when_their_shapes_differ():
     # the action joined to the motion encoder's input gives it more input channels than the content encoder
     assert not build_world_model("acvg", 16, 2, **{**KW, "action_join": "input"}).generator.grouped_encoders
     assert not build_world_model("acvg", 16, 2, **{**KW, "norm": "group"}).generator.grouped_encoders
+
+
+@pytest.mark.parametrize("name, extra", [("acvg", {}), ("vanet", {}), ("acpnet", {"action_join": "input"})])
+def test_candidates_from_one_state_are_encoded_once(name, extra):
+    """A planner's candidates share their first imagined step's frame, flow and state: the generator encodes one
+    row for all (unless its encoders read the action) and predicts what it predicts row by row."""
+    kw = {k: v for k, v in KW.items() if name == "acvg" or not k.startswith("actor")}
+    torch.manual_seed(0)
+    generator = build_world_model(name, 16, 2, **kw, **extra).generator.eval()
+    b = 4
+    frame, flow = (torch.rand(1, 3, 16, 16) * 2 - 1).expand(b, -1, -1, -1), (torch.rand(1, 3, 16, 16) * 0.1).expand(b, -1, -1, -1)
+    state = tuple(torch.randn_like(s).expand_as(s).clone() for s in generator.init_state(1))
+    state = tuple(s.expand(b, *s.shape[1:]).clone() for s in state)
+    action = torch.rand(b, 2) * 2 - 1
+    seen, encode = [], generator._encode
+    generator._encode = lambda frame, *a: seen.append(frame.shape[0]) or encode(frame, *a)
+    with torch.no_grad():
+        shared = generator.step(frame, flow, action, state)
+        rows = [generator.step(frame[i:i + 1], flow[i:i + 1], action[i:i + 1], tuple(s[i:i + 1] for s in state))
+                for i in range(b)]
+    assert seen[0] == (b if extra.get("action_join") == "input" else 1)
+    for got, want in zip([shared[0], shared[1], *shared[2]], zip(*[[r[0], r[1], *r[2]] for r in rows])):
+        torch.testing.assert_close(got, torch.cat(want), atol=1e-5, rtol=1e-5)
+    # rows that differ, or a graph being recorded (training), are encoded row by row
+    seen.clear()
+    with torch.no_grad():
+        generator.step(frame + torch.arange(b).reshape(b, 1, 1, 1) / b, flow, action, state)
+    generator.step(frame, flow, action, state)
+    assert seen == [b, b]

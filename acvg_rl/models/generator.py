@@ -328,6 +328,9 @@ class Generator(FramePredictor):
         encoded = [path.encoder(x)[0] for path, x in zip(self.motion.values(), self._motion_inputs(flow, action, state))]
         return self._recur(encoded, flow, action, state)[1] + warp_state
 
+    #: without a graph, encode one row for a batch whose rows have the same inputs (`_one_input`); False: every row
+    encode_shared_rows: bool = True
+
     @property
     def stochastic(self) -> bool:
         return self.stochastic_channels > 0
@@ -358,17 +361,35 @@ class Generator(FramePredictor):
             raise ValueError("step_with_target is for stochastic generators (stochastic_channels > 0)")
         return self._step(frame, flow, action, state, target)
 
-    def _step(self, frame, flow, action, state, target):
-        action = self._standardized(action)
-        state, warp_state = self._split_state(state)
+    def _encode(self, frame, flow, action, state):
+        """The encoders and the skip fusion: -> (the bottlenecks, the fused skips)."""
         inputs = [self._join(frame, action, "content", "input"), *self._motion_inputs(flow, action, state)]
         encoders = [self.content, *(path.encoder for path in self.motion.values())]
         if self.grouped_encoders:
             bottlenecks, skips = run_grouped_encoders(encoders, inputs)
-            fused = self.fusion.fuse_concatenated(skips)
+            return bottlenecks, self.fusion.fuse_concatenated(skips)
+        bottlenecks, skips = zip(*(encoder(x) for encoder, x in zip(encoders, inputs)))
+        return bottlenecks, self.fusion(skips)
+
+    def _one_input(self, frame, flow, state) -> bool:
+        """Whether every batch row has the same encoder inputs (a planner's candidates at their first imagined
+        step) and the encoders do not read the action: then one row is encoded for all."""
+        if (not self.encode_shared_rows or frame.shape[0] < 2 or torch.is_grad_enabled()
+                or self.action_join == "input" and self.action_conditioned):
+            return False
+        tensors = (frame, flow, state[-1]) if "acceleration" in self.motion else (frame, flow)
+        return all(bool((x == x[:1]).all()) for x in tensors)
+
+    def _step(self, frame, flow, action, state, target):
+        action = self._standardized(action)
+        state, warp_state = self._split_state(state)
+        if self._one_input(frame, flow, state):
+            b = frame.shape[0]
+            bottlenecks, fused = self._encode(frame[:1], flow[:1], action[:1], tuple(s[:1] for s in state))
+            bottlenecks = [x.expand(b, *x.shape[1:]) for x in bottlenecks]
+            fused = [x.expand(b, *x.shape[1:]) for x in fused]
         else:
-            bottlenecks, skips = zip(*(encoder(x) for encoder, x in zip(encoders, inputs)))
-            fused = self.fusion(skips)
+            bottlenecks, fused = self._encode(frame, flow, action, state)
         motion_out, new_state = self._recur(list(bottlenecks[1:]), flow, action, state)
         content = self._join(bottlenecks[0], action, "content", "bottleneck")
         features, kl = torch.cat([content, *motion_out], dim=1), None
