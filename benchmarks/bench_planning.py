@@ -1,21 +1,24 @@
-"""Planning speed: one MPC decision with the imagination in fp32 against bf16 autocast.
+"""Planning speed: one MPC decision, each candidate encoded apart (the baseline) against the shared first step,
+fp32 against bf16 autocast.
 
     python benchmarks/bench_planning.py [--threads 1] [--decisions 40] [--planner cem] [--write]
 
 One decision of `acvg_rl.control.MPCPolicy` (warm the model up on the last K real frames, then torchrl's CEM
 or MPPI planner inside the `ImaginationEnv`, with its default goal-view and forward-speed rewards), with the
 planner settings of `configs/control.yaml`'s `mpc` section (K, horizon, candidates, top k, optimisation
-steps, temperature) and the cpu-preset ACVG of `bench_imagination.py` (64x64). Two policies on the same model
-and the same observations, one with `autocast_dtype=None` (the control recipe's `precision=fp32`, its default)
-and one with torch.bfloat16 (`precision=bf16`; `auto` picks it on CPUs with AVX512-BF16 or AMX), timed in
-turns, decision by decision, each carrying its own K-frame history; medians after warm-up, spread 10th-90th
-percentile. Two more variants plan with the actor prior at half the optimisation steps (half the imagined
-frames: the compute at which the prior is compared in docs/control.md). `--write` saves results_planning.json and regenerates benchmarks/results.md.
+steps, temperature) and the cpu-preset ACVG of `bench_imagination.py` (64x64). The baseline encodes every
+candidate's first imagined step apart (`Generator.encode_shared_rows = False`, a copy of the model); the
+others encode the step the candidates share once (the default). Policies with `autocast_dtype=None` (the
+control recipe's `precision=fp32`) and torch.bfloat16 (`precision=bf16`; `auto` picks it on CPUs with
+AVX512-BF16 or AMX), timed in turns, decision by decision, each carrying its own K-frame history; medians after
+warm-up, spread 10th-90th percentile. Two more variants plan with the actor prior at half the optimisation
+steps (half the imagined frames: the compute at which the prior is compared in docs/control.md). `--write` saves results_planning.json and regenerates benchmarks/results.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import time
 from pathlib import Path
@@ -37,6 +40,8 @@ from timing import percentiles_ms  # noqa: E402
 CONTROL = OmegaConf.load(HERE.parent / "configs" / "control.yaml")
 #: the keys of configs/control.yaml's `mpc` section that set the planner's search
 PLANNER_KEYS = ("context", "horizon", "candidates", "top_k", "optim_steps", "temperature")
+#: the variant the others are compared with: fp32, every candidate's first imagined step encoded apart
+BASELINE = "fp32, every candidate encoded"
 
 
 def observations(n: int, size: int = 64) -> list[TensorDict]:
@@ -57,12 +62,15 @@ def main(argv: list[str] | None = None) -> dict:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     wm = make_model(True)
+    every_row = copy.deepcopy(wm)
+    every_row.generator.encode_shared_rows = False
     mpc = {k: v for k, v in OmegaConf.to_container(CONTROL.mpc).items() if k in PLANNER_KEYS}
     half = {**mpc, "optim_steps": max(1, mpc["optim_steps"] // 2)}  # half the imagined steps per decision
-    variants = {"fp32": (None, "none", mpc), "bf16": (torch.bfloat16, "none", mpc),
-                "fp32, actor prior, half": (None, "actor", half), "bf16, actor prior, half": (torch.bfloat16, "actor", half)}
-    policies = {name: MPCPolicy(wm, args.planner, autocast_dtype=dtype, prior=prior, **settings)
-                for name, (dtype, prior, settings) in variants.items()}
+    variants = {BASELINE: (every_row, None, "none", mpc), "fp32": (wm, None, "none", mpc),
+                "bf16": (wm, torch.bfloat16, "none", mpc), "fp32, actor prior, half": (wm, None, "actor", half),
+                "bf16, actor prior, half": (wm, torch.bfloat16, "actor", half)}
+    policies = {name: MPCPolicy(model, args.planner, autocast_dtype=dtype, prior=prior, **settings)
+                for name, (model, dtype, prior, settings) in variants.items()}
     history = {name: policy.history_spec().zero() for name, policy in policies.items()}  # an episode's start
     times: dict[str, list[float]] = {name: [] for name in policies}
     for i, obs in enumerate(observations(args.warmup + args.decisions)):
@@ -76,7 +84,7 @@ def main(argv: list[str] | None = None) -> dict:
     rows = {name: percentiles_ms(ts) for name, ts in times.items()}
     result = {"machine": machine_info(args.threads), "command": command_line(), "fast_bf16": cpu_has_fast_bf16(),
               "decisions": args.decisions, "planner": args.planner, "mpc": mpc, "rows": rows,
-              "speedup": rows["fp32"]["median_ms"] / rows["bf16"]["median_ms"]}
+              "baseline": BASELINE, "speedup": rows[BASELINE]["median_ms"] / rows["bf16"]["median_ms"]}
     report("planning", result, args.results_dir if args.write else None)
     return result
 

@@ -98,8 +98,10 @@ def sampling(r: dict) -> list[str]:
 
 def planning(r: dict) -> list[str]:
     mpc, rows = r["mpc"], r["rows"]
-    base = rows["fp32"]["median_ms"]
-    lines = [f"Baseline: the decision with fp32 imagination (`precision=fp32`, configs/control.yaml's default), "
+    baseline = r.get("baseline", "fp32")  # results written before the shared first step have fp32 alone
+    base = rows[baseline]["median_ms"]
+    lines = [f"Baseline: \"{baseline}\": fp32 imagination (`precision=fp32`, configs/control.yaml's default) "
+             f"with every candidate's first imagined step encoded apart (before the candidates shared it), "
              f"interleaved with the other variants over the same observations. One decision of the control recipe's "
              f"MPC ({r['planner']}, K={mpc['context']}, horizon {mpc['horizon']}, {mpc['candidates']} candidates, "
              f"{mpc['optim_steps']} optimisation steps; \"half\": with the actor prior and half the optimisation "
