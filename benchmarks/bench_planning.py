@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> dict:
             policy(td)
             if i >= args.warmup:
                 times[name].append(time.perf_counter() - tic)
-            history[name] = td.select("mpc")
+            history[name] = td.get("next").select("mpc")
     rows = {name: percentiles_ms(ts) for name, ts in times.items()}
     result = {"machine": machine_info(args.threads), "command": command_line(), "fast_bf16": cpu_has_fast_bf16(),
               "decisions": args.decisions, "planner": args.planner, "mpc": mpc, "rows": rows,

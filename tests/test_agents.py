@@ -139,16 +139,19 @@ def test_mpc_policy_carries_its_history_and_collector_resets_clear_it(model):
     real.append_transform(mpc.primer())
     out = real.rollout(3, mpc)
     frames = out["frame"]
-    history = out["mpc"][-1]  # after the third step: frames x_0..x_2, actions a_1, a_2
+    history = out["next", "mpc"][-1]  # after the third step: frames x_0..x_2, actions a_1, a_2
     torch.testing.assert_close(history["frames"], frames[-3:])
     torch.testing.assert_close(history["actions"], out["action"][-2:])
     assert history["steps"].item() == 3
+    # the root holds what each decision read: nothing yet at the first, then the history after the step before
+    assert out["mpc", "steps"].flatten().tolist() == [0, 1, 2]
+    torch.testing.assert_close(out["mpc"][1:].to_tensordict(), out["next", "mpc"][:-1].to_tensordict())
     collector = Collector(real, mpc, frames_per_batch=7, total_frames=7)
     batch = next(iter(collector))
     collector.shutdown()
-    steps = batch["mpc", "steps"].flatten().tolist()  # written after each step: 1, 2, 3 then a new episode
+    steps = batch["next", "mpc", "steps"].flatten().tolist()  # written after each step: 1, 2, 3 then a new episode
     assert steps[:4] == [1, 2, 3, 1]
-    assert real.action_spec.is_in(batch["action"][0]) or True  # actions inside the model's range (next line)
+    assert batch["mpc", "steps"].flatten().tolist()[:4] == [0, 1, 2, 0]  # the reset clears it
     low, high = mpc.action_spec.space.low, mpc.action_spec.space.high
     assert ((batch["action"] >= low - 1e-6) & (batch["action"] <= high + 1e-6)).all()
 

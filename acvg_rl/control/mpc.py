@@ -27,7 +27,8 @@ class MPCPolicy(TensorDictModuleBase):
     """MPC with a world model, as a TensorDictModule: reads "frame" x_t (float [3, H, W] in [-1, 1], the
     model's convention: `acvg_rl.world_model.make_model_env` gives a real env that speaks it), "goal" (when
     a reward reads it) and its history, writes "action" a_t (normalized, inside the model's action range)
-    and the updated history.
+    and the updated history under "next", as torchrl's recurrent modules write their state: a rollout's
+    root entry is the history the decision read, ("next", HISTORY) the one after it.
 
     At real step t the model warms up on frames x_{t-K+1}..x_{t-1} with the actions taken there; the
     state's frame and flow are then set to the real x_t and x_t - x_{t-1}, so the generator has seen the
@@ -73,7 +74,7 @@ class MPCPolicy(TensorDictModuleBase):
         self.has_goal = self.imagination.has_goal
         self.imagine = False
         self.in_keys = ["frame", *(["goal"] if self.has_goal else []), *self._history_keys()]
-        self.out_keys = ["action", *self._history_keys()]
+        self.out_keys = ["action", *(("next", *key) for key in self._history_keys())]
 
     def _history_keys(self) -> list[tuple[str, str]]:
         return [(HISTORY, "frames"), (HISTORY, "actions"), (HISTORY, "steps")]
@@ -117,9 +118,9 @@ class MPCPolicy(TensorDictModuleBase):
             stepped = self.imagination.step(state.clone().set("action", action))
             tensordict.set("imagined_frame", stepped.get(("next", "frame")))
         tensordict.set("action", action)
-        tensordict.set((HISTORY, "frames"), torch.cat([frames[..., 1:, :, :, :], frame.unsqueeze(-4)], -4))
-        tensordict.set((HISTORY, "actions"), torch.cat([actions[..., 1:, :], action.unsqueeze(-2)], -2))
-        tensordict.set((HISTORY, "steps"), steps + 1)
+        tensordict.set(("next", HISTORY, "frames"), torch.cat([frames[..., 1:, :, :, :], frame.unsqueeze(-4)], -4))
+        tensordict.set(("next", HISTORY, "actions"), torch.cat([actions[..., 1:, :], action.unsqueeze(-2)], -2))
+        tensordict.set(("next", HISTORY, "steps"), steps + 1)
         return tensordict
 
     def _state(self, frames: torch.Tensor, actions: torch.Tensor, frame: torch.Tensor,
