@@ -26,6 +26,7 @@ K, T = 5, 20
 
 def main(run_a: str, run_b: str, num_windows: int = 96, actions: str = "closed_loop", noise: float = 0.0,
          seeds: int = 3) -> dict:
+    torch.manual_seed(0)  # a stochastic generator's latents: the same draws on every run of this script
     models = {name: load_run_model(name)[0] for name in (run_a, run_b)}
     scores = {name: {"psnr": [], "ssim": []} for name in models}
     draws = range(seeds) if noise > 0 else [None]
