@@ -105,3 +105,20 @@ def test_imagination_env_over_a_stochastic_model():
     env = ImaginationEnv(model, context_source=lambda n: context[:n], batch_size=[2])
     check_env_specs(env, seed=0)
     assert env.rollout(3).get(("next", "frame")).shape == (2, 3, 3, SIZE, SIZE)
+
+
+def test_the_evaluation_scores_a_stochastic_model_reproducibly(tmp_path):
+    from acvg_rl.evaluation.study import EvalOptions, run_study
+    from synthetic import build_panning_dataset
+
+    dataset = build_panning_dataset(tmp_path / "data", size=SIZE, test_window=K + T)
+    model = _model()
+    _randomise(model.generator.prior)
+    options = EvalOptions(context=K, horizon=T, metrics=("psnr",), action_effect=False, interval_stride=0,
+                          noise_sigma=0.0, progress=False)
+    torch.manual_seed(123)
+    first = run_study({"acvg": model}, dataset, options)[0]["results"]["acvg"]["psnr"]
+    after = torch.rand(1)
+    torch.manual_seed(123)
+    assert run_study({"acvg": model}, dataset, options)[0]["results"]["acvg"]["psnr"] == first
+    assert torch.equal(torch.rand(1), after)  # the caller's RNG is left as it was

@@ -69,7 +69,15 @@ def run_study(models: dict[str, ACVGWorldModel], dataset: str | Path, options: E
               suite: MetricSuite | None = None) -> tuple[dict[str, Any], list[dict[str, torch.Tensor]]]:
     """Evaluate `models` (label -> world model) on the same windows of `dataset`.
 
-    Returns the report (what eval.json holds) and example clips (truth and every condition's prediction)."""
+    Returns the report (what eval.json holds) and example clips (truth and every condition's prediction).
+    A stochastic generator's latents are drawn from torch's generator seeded with 0 here (the caller's RNG state
+    is restored after), so a re-run scores the same samples."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        return _run_study(models, dataset, options, device, suite)
+
+
+def _run_study(models, dataset, options, device, suite):
     dataset = Path(dataset)
     suite = suite or build_metrics(options.metrics, options.weights_dir, device, options.random_backbones)
     conditions = {condition_name(n): Condition(n, own_mode(m)) for n, m in models.items()}
