@@ -156,6 +156,34 @@ def test_mpc_policy_carries_its_history_and_collector_resets_clear_it(model):
     assert ((batch["action"] >= low - 1e-6) & (batch["action"] <= high + 1e-6)).all()
 
 
+def test_mpc_carried_warm_up_is_the_last_decisions_state_stepped_by_the_action_taken(model):
+    real = make_model_env(make_goal_env(model.image_size, max_steps=4), model)
+    mpc = MPCPolicy(model, "cem", context=3, horizon=2, candidates=4, top_k=2, optim_steps=1, warm_start="carry")
+    real.append_transform(mpc.primer())
+    torch.manual_seed(0)
+    out = real.rollout(3, mpc)
+    carried = out["next", "mpc", "state"]
+    # step 0 warms up as "window" does; step t advances step t-1's state by a_(t-1), then sees the real x_t
+    window = MPCPolicy(model, "cem", context=3, horizon=2, candidates=4, top_k=2, optim_steps=1)
+    first = window._state(out["mpc", "frames"][0], out["mpc", "actions"][0], out["frame"][0], out["goal"][0])
+    torch.testing.assert_close(carried[0]["generator"].to_tensordict(), first["generator"].to_tensordict())
+    for t in (1, 2):
+        stepped = model.step_module().transition(carried[t - 1].to_tensordict(), out["action"][t - 1])
+        torch.testing.assert_close(carried[t]["generator"].to_tensordict(), stepped["generator"].to_tensordict())
+        torch.testing.assert_close(carried[t]["frame"], out["frame"][t])
+    # a new episode in the batch starts from its own window warm-up, not the last episode's state
+    collector = Collector(real, mpc, frames_per_batch=6, total_frames=6)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch["mpc", "steps"].flatten().tolist() == [0, 1, 2, 3, 0, 1]
+    x = batch["frame"][4]  # the new episode's first frame: its history is that frame, at rest
+    fresh = window._state(x.expand(3, *x.shape), torch.zeros(2, 2), x, batch["goal"][4])
+    torch.testing.assert_close(batch["next", "mpc", "state"][4]["generator"].to_tensordict(),
+                               fresh["generator"].to_tensordict())
+    with pytest.raises(ValueError, match="warm_start"):
+        MPCPolicy(model, warm_start="every")
+
+
 class _RecordingCamera(gym.Env):
     """A picture env that records the raw actions it is given."""
 

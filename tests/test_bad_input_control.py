@@ -71,6 +71,7 @@ def test_the_shipped_configs_pass(tmp_path, overrides):
     ("mpc.optim_steps=1000000", "mpc.optim_steps=1000000: expected an integer in [1, 100]"),
     ("mpc.top_k=9", "mpc.top_k=9: expected at most mpc.candidates=8"),
     ("mpc.temperature=nan", "mpc.temperature=nan: expected a number in (0, 1000]"),
+    ("mpc.warm_start=every", "mpc.warm_start='every': expected one of"),
     ("mpc.speed_weight=inf", "mpc.speed_weight=inf: expected a finite number"),
     ("score.pool=100000", "score.pool=100000: expected an integer in [1, 64]"),
     ("score.floor_rows=2", "score.floor_rows=2"),

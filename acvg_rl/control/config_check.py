@@ -15,8 +15,10 @@ from gymnasium.envs.registration import load_env_creator
 from omegaconf import DictConfig, OmegaConf
 
 from acvg_rl.config_rules import (BOOL, FINITE, TEXT, ConfigError, Rule, check, check_all, check_device, fail,
-                                  integer, is_int, is_number, list_of, lookup, number, optional, resolve, subset_of)
+                                  integer, is_int, is_number, list_of, lookup, number, one_of, optional, resolve,
+                                  subset_of)
 from acvg_rl.control.episodes import GOAL_TASK_IDS
+from acvg_rl.control.mpc import WARM_STARTS
 from acvg_rl.control.planners import PLANNERS, PRIORS
 from acvg_rl.control.references import REFERENCE_POLICIES
 from acvg_rl.envs.ego_corridor import MAX_IMAGE_SIZE
@@ -92,6 +94,7 @@ def _check_mpc(c: dict) -> None:
     mpc = lookup(c, "mpc", CONFIG_FILE)
     optional_rules: dict[str, Rule] = {  # keys of the planner set-up; each checked when the config has it
         "temperature": number(0, strict=True, high=MAX_TEMPERATURE),
+        "warm_start": one_of(*WARM_STARTS),
         "speed_weight": FINITE,
         "priors": subset_of(PRIORS),
         "action_bounds": optional(list_of(list_of(FINITE, min_len=2, max_len=2), min_len=2, max_len=2)),

@@ -21,6 +21,8 @@ __all__ = ["PLANNERS", "MPCPolicy"]
 
 #: where the controller's history lives in the tensordict
 HISTORY = "mpc"
+#: how each decision warms the model up: over the last K frames again, or from the last decision's state
+WARM_STARTS = ("window", "carry")
 
 
 class MPCPolicy(TensorDictModuleBase):
@@ -44,20 +46,30 @@ class MPCPolicy(TensorDictModuleBase):
     (`acvg_rl.control.planners.ActorPrior`). Set `imagine = True` to also write "imagined_frame", x~_{t+1}
     under the chosen action (for recordings).
 
+    warm_start="carry" keeps the model's state in the history instead (HISTORY, "state"): each decision advances
+    the last decision's state by one step with the action taken, a step where "window" warms up over K-1 frames
+    again. The state then holds the whole episode rather than the last K frames, longer than the model was
+    trained to warm up over (docs/control.md measures both).
+
     Args:
         world_model: e.g. `acvg_rl.load_world_model(run_dir)`.
         planner: "cem" or "mppi" (torchrl's CEMPlanner / MPPIPlanner).
         context: K, the real frames the model is warmed up on each step (>= 2).
         action_bounds: (low, high) the planner searches, normalized; default the model's training range.
         autocast_dtype: run the imagined steps under autocast (e.g. torch.bfloat16).
+        warm_start: "window" (warm up over the last K frames at every decision) or "carry" (above).
     """
 
     def __init__(self, world_model: ACVGWorldModel, planner: str = "cem", *, context: int = 5, horizon: int = 3,
                  candidates: int = 8, top_k: int = 3, optim_steps: int = 2, temperature: float = 10.0,
                  rewards: Sequence[TensorDictModuleBase] | None = None, prior: str = "none",
                  action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
-                 device: torch.device | str = "cpu", autocast_dtype: torch.dtype | None = None) -> None:
+                 device: torch.device | str = "cpu", autocast_dtype: torch.dtype | None = None,
+                 warm_start: str = "window") -> None:
         super().__init__()
+        if warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
+        self.warm_start = warm_start
         if int(context) < 2:
             raise ValueError(f"context must be >= 2 (K-1 frames warm the model up, the K-th is the current one), "
                              f"got {context}")
@@ -76,8 +88,9 @@ class MPCPolicy(TensorDictModuleBase):
         self.in_keys = ["frame", *(["goal"] if self.has_goal else []), *self._history_keys()]
         self.out_keys = ["action", *(("next", *key) for key in self._history_keys())]
 
-    def _history_keys(self) -> list[tuple[str, str]]:
-        return [(HISTORY, "frames"), (HISTORY, "actions"), (HISTORY, "steps")]
+    def _history_keys(self) -> list[tuple]:
+        keys = [(HISTORY, "frames"), (HISTORY, "actions"), (HISTORY, "steps")]
+        return keys + ([(HISTORY, "state")] if self.warm_start == "carry" else [])
 
     @property
     def action_spec(self) -> Bounded:
@@ -86,10 +99,14 @@ class MPCPolicy(TensorDictModuleBase):
     def history_spec(self) -> Composite:
         """The spec of the history entries (per environment, no batch dims)."""
         c, s, m = self.model.image_channels, self.model.image_size, self.model.action_dim
-        return Composite({HISTORY: Composite({
+        spec = Composite({
             "frames": Unbounded(shape=(self.k, c, s, s), dtype=torch.float32),
             "actions": Unbounded(shape=(self.k - 1, m), dtype=torch.float32),
-            "steps": Unbounded(shape=(1,), dtype=torch.int64)})})
+            "steps": Unbounded(shape=(1,), dtype=torch.int64)})
+        if self.warm_start == "carry":  # the model's state at the last decision (float32, as the env gives it)
+            obs = self.imagination.observation_spec
+            spec["state"] = Composite({k: obs[k].clone() for k in self.model.state_keys}).cpu()
+        return Composite({HISTORY: spec})
 
     def primer(self) -> TensorDictPrimer:
         """The transform that puts the (empty) history into every reset: `env.append_transform(mpc.primer())`."""
@@ -109,7 +126,11 @@ class MPCPolicy(TensorDictModuleBase):
         fresh = (steps == 0).reshape(*batch, 1, 1, 1, 1)  # a new episode: the history is the first frame, at rest
         frames = torch.where(fresh, frame.unsqueeze(-4).expand_as(frames), frames)
         actions = torch.where(fresh.reshape(*batch, 1, 1), torch.zeros_like(actions), actions)
-        state = self._state(frames, actions, frame, tensordict.get("goal", None))
+        goal = tensordict.get("goal", None)
+        if self.warm_start == "carry":
+            state = self._carried_state(history.get("state").to(self.device), frames, actions, frame, goal, fresh)
+        else:
+            state = self._state(frames, actions, frame, goal)
         planned = self.planner(state.clone())
         action = planned.get("action")
         if self.prior == "actor":
@@ -121,7 +142,33 @@ class MPCPolicy(TensorDictModuleBase):
         tensordict.set(("next", HISTORY, "frames"), torch.cat([frames[..., 1:, :, :, :], frame.unsqueeze(-4)], -4))
         tensordict.set(("next", HISTORY, "actions"), torch.cat([actions[..., 1:, :], action.unsqueeze(-2)], -2))
         tensordict.set(("next", HISTORY, "steps"), steps + 1)
+        if self.warm_start == "carry":
+            tensordict.set(("next", HISTORY, "state"), state.select(*self.model.state_keys))
         return tensordict
+
+    def _carried_state(self, last: TensorDictBase, frames: torch.Tensor, actions: torch.Tensor, frame: torch.Tensor,
+                       goal: torch.Tensor | None, fresh: torch.Tensor) -> TensorDictBase:
+        """The state at x_t from the last decision's (at x_{t-1}) advanced by the action taken there, a_{t-1};
+        a new episode warms up as "window" does."""
+        if bool(fresh.all()):
+            return self._state(frames, actions, frame, goal)
+        env, batch = self.imagination, frame.shape[:-3]
+        with env._autocast():
+            state = env._as_float32(self.model.step_module().transition(last, actions[..., -1, :]))
+        state.set("frame", frame)
+        state.set("flow", frame - frames[..., -1, :, :, :])
+        if self.has_goal:
+            state.set("goal", goal.to(self.device, torch.float32))
+        done = torch.zeros(*batch, 1, dtype=torch.bool, device=self.device)
+        state.set("done", done).set("terminated", done.clone())
+        if bool(fresh.any()):  # the new episodes among them warm up over their first frame
+            window = self._state(frames, actions, frame, goal)
+            new = fresh.reshape(*batch)
+            for key in self.model.state_keys:
+                kept = state.get(key)
+                mask = new.reshape(*batch, *[1] * (kept.dim() - len(batch)))
+                state.set(key, torch.where(mask, window.get(key), kept))
+        return state
 
     def _state(self, frames: torch.Tensor, actions: torch.Tensor, frame: torch.Tensor,
                goal: torch.Tensor | None) -> TensorDictBase:
