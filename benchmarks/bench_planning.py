@@ -11,8 +11,10 @@ candidate's first imagined step apart (`Generator.encode_shared_rows = False`, a
 others encode the step the candidates share once (the default). Policies with `autocast_dtype=None` (the
 control recipe's `precision=fp32`) and torch.bfloat16 (`precision=bf16`; `auto` picks it on CPUs with
 AVX512-BF16 or AMX), timed in turns, decision by decision, each carrying its own K-frame history; medians after
-warm-up, spread 10th-90th percentile. Two more variants plan with the actor prior at half the optimisation
-steps (half the imagined frames: the compute at which the prior is compared in docs/control.md). `--write` saves results_planning.json and regenerates benchmarks/results.md.
+warm-up, spread 10th-90th percentile. "carried warm-up" steps the last decision's state once instead of warming
+up over K-1 frames (`warm_start="carry"`); "actor prior, half" plans with the actor prior at half the optimisation
+steps (half the imagined frames: the compute at which the prior is compared in docs/control.md). The bf16
+variants run only where the CPU computes bf16 natively (AVX512-BF16 or AMX). `--write` saves results_planning.json and regenerates benchmarks/results.md.
 """
 
 from __future__ import annotations
@@ -66,9 +68,13 @@ def main(argv: list[str] | None = None) -> dict:
     every_row.generator.encode_shared_rows = False
     mpc = {k: v for k, v in OmegaConf.to_container(CONTROL.mpc).items() if k in PLANNER_KEYS}
     half = {**mpc, "optim_steps": max(1, mpc["optim_steps"] // 2)}  # half the imagined steps per decision
+    carry = {**mpc, "warm_start": "carry"}
     variants = {BASELINE: (every_row, None, "none", mpc), "fp32": (wm, None, "none", mpc),
-                "bf16": (wm, torch.bfloat16, "none", mpc), "fp32, actor prior, half": (wm, None, "actor", half),
-                "bf16, actor prior, half": (wm, torch.bfloat16, "actor", half)}
+                "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}
+    if cpu_has_fast_bf16():  # emulated elsewhere, many times slower: not a variant anyone would run
+        variants.update({"bf16": (wm, torch.bfloat16, "none", mpc),
+                         "bf16, carried warm-up": (wm, torch.bfloat16, "none", carry),
+                         "bf16, actor prior, half": (wm, torch.bfloat16, "actor", half)})
     policies = {name: MPCPolicy(model, args.planner, autocast_dtype=dtype, prior=prior, **settings)
                 for name, (model, dtype, prior, settings) in variants.items()}
     history = {name: policy.history_spec().zero() for name, policy in policies.items()}  # an episode's start
@@ -84,7 +90,7 @@ def main(argv: list[str] | None = None) -> dict:
     rows = {name: percentiles_ms(ts) for name, ts in times.items()}
     result = {"machine": machine_info(args.threads), "command": command_line(), "fast_bf16": cpu_has_fast_bf16(),
               "decisions": args.decisions, "planner": args.planner, "mpc": mpc, "rows": rows,
-              "baseline": BASELINE, "speedup": rows[BASELINE]["median_ms"] / rows["bf16"]["median_ms"]}
+              "baseline": BASELINE, "speedup": rows[BASELINE]["median_ms"] / min(r["median_ms"] for r in rows.values())}
     report("planning", result, args.results_dir if args.write else None)
     return result
 

@@ -104,7 +104,8 @@ def planning(r: dict) -> list[str]:
              f"with every candidate's first imagined step encoded apart (before the candidates shared it), "
              f"interleaved with the other variants over the same observations. One decision of the control recipe's "
              f"MPC ({r['planner']}, K={mpc['context']}, horizon {mpc['horizon']}, {mpc['candidates']} candidates, "
-             f"{mpc['optim_steps']} optimisation steps; \"half\": with the actor prior and half the optimisation "
+             f"{mpc['optim_steps']} optimisation steps; \"carried warm-up\": the last decision's state stepped once "
+             f"instead of K-1 warm-up frames; \"half\": with the actor prior and half the optimisation "
              f"steps), the cpu preset's ACVG at 64x64, {r['machine'].get('threads', 1)} thread(s).", "",
              "| variant | ms / decision (median) | p10-p90 | speed-up |", "|---|---:|---:|---:|"]
     for name, row in rows.items():
