@@ -88,11 +88,25 @@ def test_a_bad_value_names_key_value_and_what_is_allowed(override, key):
     (["+model.kwargs.warp_compose=true", "model.kwargs.output_mode=tanh"], "warp_compose needs output_mode='warp'"),
     (["model.kwargs.activation=swish"], "swish"),
     (["+model.kwargs.conv_init=orthogonal"], "conv_init must be one of ('xavier', 'kaiming'), got 'orthogonal'"),
+    (["+model.kwargs.stochastic_channels=-1"], "stochastic_channels must be >= 0, got -1"),
 ])
 def test_a_value_the_networks_refuse_is_one_line_naming_model_kwargs(overrides, expected):
     """Checked by building the networks on the meta device, before any data is built."""
     message = config_error(*overrides)
     assert message.startswith("config model.kwargs: ") and expected in message
+
+
+@pytest.mark.parametrize("overrides,expected", [
+    (["loss.discriminator_kind=pixel"], "config loss.discriminator_kind='pixel': expected one of"),
+    (["loss.discriminator_kind=patch", "+loss.patch_discriminator.kernel_sizes=[3,3]"],
+     "config loss.patch_discriminator: "),
+    (["loss.discriminator_kind=patch", "loss.patch_discriminator.scales=0"], "one width and one scale"),
+    (["+loss.discriminator.depth=3"], "config loss.discriminator: "),
+    (["loss.feature_matching_weight=-1"], "config loss.feature_matching_weight=-1"),
+    (["loss.kl_weight=nan"], "config loss.kl_weight=nan"),
+])
+def test_a_discriminator_or_loss_weight_that_cannot_run_is_one_line(overrides, expected):
+    assert expected in config_error(*overrides)
 
 
 def test_cuda_without_a_cuda_device_is_refused():

@@ -19,7 +19,8 @@ from acvg_rl.config_rules import (BOOL, MAX_HORIZON, TEXT, ConfigError, check, c
 from acvg_rl.data.dataset import IMAGE_SIZE_RANGE
 from acvg_rl.data.disk_budget import size_problem
 from acvg_rl.data.sources import FORMATS
-from acvg_rl.models.registry import ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE, build_networks
+from acvg_rl.models.registry import (ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE, build_discriminator,
+                                     build_networks)
 from acvg_rl.method.reconstruction_loss import STEP_WEIGHTINGS
 from acvg_rl.training.trainer import LR_SCHEDULES
 
@@ -146,13 +147,23 @@ def _check_model(c: dict) -> None:
 
 
 def _check_networks(c: dict) -> None:
-    """The networks' own checks (an unknown output_mode, a frame size the widths do not divide, ...), run by
-    building them on the meta device: nothing is allocated, and the mistake is one line before any data is built."""
+    """The networks' own checks (an unknown output_mode, a frame size the widths do not divide, ...), the
+    discriminator's included, run by building them on the meta device: nothing is allocated, and the mistake is one line before any data is built."""
     try:
         with torch.device("meta"):
             build_networks(c["model"]["name"], c["data"]["image_size"], 2, **c["model"]["kwargs"])
     except (ValueError, TypeError) as e:
         raise ConfigError(f"config model.kwargs: {e}") from None
+    loss = c["loss"]
+    if loss["adversarial"]:
+        kind = loss["discriminator_kind"]
+        key = "loss.discriminator" if kind == "window" else "loss.patch_discriminator"
+        try:
+            with torch.device("meta"):
+                build_discriminator(c["data"]["image_size"], num_frames=c["context"] + c["horizon"],
+                                    context=c["context"], kind=kind, **lookup(c, key))
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"config {key}: {e}") from None
 
 
 def _check_data(c: dict) -> None:
