@@ -98,7 +98,7 @@ def sampling(r: dict) -> list[str]:
 
 def planning(r: dict) -> list[str]:
     mpc, rows = r["mpc"], r["rows"]
-    baseline = r.get("baseline", "fp32")  # results written before the shared first step have fp32 alone
+    baseline = r["baseline"]
     base = rows[baseline]["median_ms"]
     lines = [f"Baseline: \"{baseline}\": fp32 imagination (`precision=fp32`, configs/control.yaml's default) "
              f"with every candidate's first imagined step encoded apart (before the candidates shared it), "

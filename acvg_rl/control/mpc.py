@@ -152,9 +152,8 @@ class MPCPolicy(TensorDictModuleBase):
         a new episode warms up as "window" does."""
         if bool(fresh.all()):
             return self._state(frames, actions, frame, goal)
-        env, batch = self.imagination, frame.shape[:-3]
-        with env._autocast():
-            state = env._as_float32(self.model.step_module().transition(last, actions[..., -1, :]))
+        batch = frame.shape[:-3]
+        state = self.imagination.transition(last, actions[..., -1, :])
         state.set("frame", frame)
         state.set("flow", frame - frames[..., -1, :, :, :])
         if self.has_goal:

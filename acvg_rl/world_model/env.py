@@ -257,9 +257,7 @@ class ImaginationEnv(ModelBasedEnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         check_action(tensordict.get("action", None), tensordict.get("frame").shape[:-3], self._action_low,
                      self._action_high)
-        # = self.world_model(tensordict)["next"] (the step module's forward), without copying the tensordict
-        with self._autocast(), self._grad():
-            nxt = self._as_float32(self.world_model.transition(tensordict))
+        nxt = self.transition(tensordict)
         frame = nxt.get("frame")
         batch = frame.shape[:-3]
         if self.has_goal:
@@ -270,6 +268,13 @@ class ImaginationEnv(ModelBasedEnvBase):
         nxt.set("done", done)
         nxt.set("terminated", done.clone())
         return nxt
+
+    def transition(self, tensordict: TensorDictBase, action: torch.Tensor | None = None) -> TensorDictBase:
+        """The model's state after one step from `tensordict`'s with `action` (default its "action"), as a step of
+        this env computes it (its autocast and grad mode, float32 out), without reward or done."""
+        # = self.world_model(tensordict)["next"] (the step module's forward), without copying the tensordict
+        with self._autocast(), self._grad():
+            return self._as_float32(self.world_model.transition(tensordict, action))
 
     def _reward(self, tensordict: TensorDictBase, nxt: TensorDictBase, batch: torch.Size) -> torch.Tensor:
         frame = nxt.get("frame")
