@@ -49,7 +49,7 @@ class MPCPolicy(TensorDictModuleBase):
     warm_start="carry" keeps the model's state in the history instead (HISTORY, "state"): each decision advances
     the last decision's state by one step with the action taken, a step where "window" warms up over K-1 frames
     again. The state then holds the whole episode rather than the last K frames, longer than the model was
-    trained to warm up over (docs/control.md measures both).
+    trained to warm up over (docs/control.md, "Latency": what it saves; its effect on episodes is not measured).
 
     Args:
         world_model: e.g. `acvg_rl.load_world_model(run_dir)`.
