@@ -18,6 +18,7 @@ from torchrl.envs.utils import check_env_specs
 from acvg_rl.control import RouteOracle, StraightAhead, control_seeds, make_goal_env, run_episode
 from acvg_rl.envs import (EGO_CORRIDOR_GOAL_ID, EGO_CORRIDOR_TURN_GOAL_ID, EgoCorridorGoalEnv,
                           EgoCorridorTurnGoalEnv, FloorPlan, cast_rays)
+from acvg_rl.envs.turn_goal_task import route_distance_to_go
 
 ROOT = Path(__file__).resolve().parents[1]
 SEEDS = control_seeds(1000, 6)  # evaluation seeds: odd, floor plans never used in training
@@ -150,6 +151,35 @@ def test_success_collision_and_budget_are_the_goal_tasks():
         if terminated or truncated:
             break
     assert (step, terminated, truncated, info["success"]) == (30, False, True, False)
+
+
+def test_distance_to_go_is_measured_along_the_route():
+    route = np.array([(0.0, 0.0), (2.0, 0.0), (2.0, 2.0)])  # 2 m east, then 2 m north
+    cases = {(0.0, 0.0): 4.0, (1.0, 0.0): 3.0, (2.0, 1.0): 1.0, (2.0, 2.0): 0.0,
+             (1.0, 0.5): 1.0 + 2.0 + 0.5,   # nearest on the first leg, half a metre off it
+             (2.5, 1.5): 0.5 + 0.5,         # nearest on the second leg
+             (-1.0, 0.0): 4.0 + 1.0}        # behind the start
+    for position, expected in cases.items():
+        assert route_distance_to_go(route, np.array(position)) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:2])
+def test_reward_is_the_progress_along_the_route(seed):
+    env = EgoCorridorTurnGoalEnv(image_size=16)
+    _, info = env.reset(seed=seed)
+    low, high = env.goal_distance_range
+    # The start lies on the route: what is left is the whole route, longer than the straight line to the goal.
+    assert info["route_distance"] == pytest.approx(_route_length(env.route)) and low <= info["route_distance"] <= high
+    assert info["route_distance"] > info["goal_distance"] + 0.1
+    oracle, start, total = RouteOracle(env), info["route_distance"], 0.0
+    oracle.reset(seed, None)
+    for _ in range(60):
+        _, reward, terminated, truncated, info = env.step(oracle(None).numpy())
+        total += reward
+        if terminated or truncated:
+            break
+    assert not (terminated or truncated) and info["route_distance"] < start - 0.5  # it came on along the route
+    assert total == pytest.approx(start - info["route_distance"])  # the step rewards add up to the metres gained
 
 
 def test_driving_straight_never_arrives():

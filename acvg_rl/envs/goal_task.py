@@ -93,14 +93,15 @@ class EgoCorridorGoalEnv(EgoCorridorEnv):
         self.goal_frame, _ = self.renderer.render(self.plan, *self.goal)
         self.steps, self.success = 0, False
         self._distance = self._goal_distance()
+        self._to_go = self._distance_to_go()
         return self._obs(), self._task_info()
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         _, _, _, _, _ = super().step(action)
         self.steps += 1
-        distance = self._goal_distance()
-        reward = self._distance - distance
-        self._distance = distance
+        distance, to_go = self._goal_distance(), self._distance_to_go()
+        reward = self._to_go - to_go
+        self._distance, self._to_go = distance, to_go
         self.success = distance <= self.goal_radius and not self.collided
         if self.success:
             reward += self.success_bonus
@@ -123,6 +124,10 @@ class EgoCorridorGoalEnv(EgoCorridorEnv):
 
     def _goal_distance(self) -> float:
         return math.hypot(self.pose[0] - self.goal[0], self.pose[1] - self.goal[1])
+
+    def _distance_to_go(self) -> float:
+        """The distance the reward measures progress by: here the straight line to the goal."""
+        return self._goal_distance()
 
     def _draw_route(self) -> tuple[np.ndarray, tuple[float, float, float]]:
         """(start pose, goal pose) on a random route along the corridor graph, from `self.np_random`."""

@@ -49,8 +49,11 @@ class EgoCorridorTurnGoalEnv(EgoCorridorGoalEnv):
     reach it about when a full-speed robot does; from there each walks on along a random corridor, across
     the route or along it.
 
-    Observation, action, rendering, reward and termination as `EgoCorridorGoalEnv` (success within
-    `goal_radius`, failure on the first touch, truncation after `max_steps`). Privileged attributes, for
+    Observation, action, rendering and termination as `EgoCorridorGoalEnv` (success within `goal_radius`,
+    failure on the first touch, truncation after `max_steps`). Reward as `EgoCorridorGoalEnv`'s, but the metres
+    gained along the route: the decrease of the route's length left from the robot's nearest point on it
+    (`distance_to_go`), so that driving at the wall between the robot and the goal earns nothing. info
+    adds "route_distance", that length (privileged, as "goal_distance"). Privileged attributes, for
     analysis and oracles (image-space controllers must not read them): `route` [n, 2], the polyline
     from the start to the goal (start, junction centres, goal), and `turn_node`, the index of j.
 
@@ -96,6 +99,12 @@ class EgoCorridorTurnGoalEnv(EgoCorridorGoalEnv):
             obs = self._obs()
         return obs, info
 
+    def distance_to_go(self, position: Sequence[float] | None = None) -> float:
+        """The route's length from the point on it nearest to `position` (x, y; default the robot's) to the
+        goal, plus the distance from `position` to that point (metres)."""
+        p = np.asarray(self.pose[:2] if position is None else position[:2], dtype=np.float64)
+        return route_distance_to_go(self.route, p)
+
     def goal_in_sight(self, position: Sequence[float] | None = None) -> bool:
         """Whether any of the goal region's centre and eight rim points has a clear line of sight from
         `position` (x, y; default the robot's), whatever the heading."""
@@ -106,6 +115,12 @@ class EgoCorridorTurnGoalEnv(EgoCorridorGoalEnv):
         return any(line_of_sight(self.plan, (x, y), p) for p in [(gx, gy), *rim])
 
     # -- internals -----------------------------------------------------------------------------------------
+    def _distance_to_go(self) -> float:
+        return self.distance_to_go()
+
+    def _task_info(self) -> dict[str, Any]:
+        return {**super()._task_info(), "route_distance": np.float64(self._to_go)}
+
     def _draw_route(self) -> tuple[np.ndarray, tuple[float, float, float]]:
         """(start pose, goal pose) on a random route turning at a junction, the goal hidden from the start;
         also sets `route`, `turn_node` and the crossing walkers, all from `self.np_random`."""
@@ -174,6 +189,24 @@ def _distance_range(goal_distance: float | Sequence[float]) -> tuple[float, floa
     if low > high:
         raise ValueError(f"goal_distance (low, high) must have low <= high, got {goal_distance!r}")
     return low, high
+
+
+def route_distance_to_go(route: np.ndarray, position: np.ndarray) -> float:
+    """Along the polyline `route` [n, 2]: the length from the point nearest to `position` to its end, plus the
+    distance from `position` to that point."""
+    best = math.inf
+    ends = np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1)[::-1])[::-1]  # length from each vertex on
+    for n in range(len(route) - 1):
+        a, b = route[n], route[n + 1]
+        seg = b - a
+        length = float(np.linalg.norm(seg))
+        u = 0.0 if length == 0 else float(np.clip(np.dot(position - a, seg) / length ** 2, 0.0, 1.0))
+        nearest = a + u * seg
+        left = (1 - u) * length + (float(ends[n + 1]) if n + 1 < len(ends) else 0.0)
+        gap = float(np.linalg.norm(position - nearest))
+        if gap < best - 1e-12:
+            best, value = gap, left + gap
+    return value
 
 
 def _length(plan: FloorPlan, a: int, b: int) -> float:
