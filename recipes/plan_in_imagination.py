@@ -26,6 +26,7 @@ from acvg_rl.evaluation.loading import model_from_record
 from acvg_rl.models import MODEL_NAMES
 from acvg_rl.world_model import build_world_model
 from acvg_rl.world_model import ImaginationEnv
+from acvg_rl.world_model.model_file import ModelFileError, read_model_file
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -89,7 +90,11 @@ def main(argv: list[str] | None = None) -> dict:
     device = torch.device(args.device)
 
     checkpoint = torch.load(args.checkpoint, map_location=device, weights_only=True) if args.checkpoint else {}
-    if "model_name" in checkpoint:  # a run's model.pt (recipes/train_acvg.py) says how it was built
+    if "model_name" in checkpoint:  # a run's model.pt (recipes/train_acvg.py) says how it was built: checked
+        try:
+            checkpoint = read_model_file(args.checkpoint)
+        except ModelFileError as e:
+            raise SystemExit(f"error: {e}") from None
         model = model_from_record(checkpoint, device)
         args.model, args.image_size = checkpoint["model_name"], checkpoint["image_size"]
     else:

@@ -9,6 +9,7 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import check_env_specs
 
+from acvg_rl.evaluation.loading import save_run_model
 from acvg_rl.world_model import build_world_model
 from acvg_rl.world_model import ImaginationEnv, imagined_actor_policy
 
@@ -143,6 +144,21 @@ def test_planner_recipe_runs(tmp_path, capsys):
     torch.save({"model": wm.state_dict()}, path)
     again = recipe.main(TINY_PLAN + ["--context-source", "random", "--checkpoint", str(path)])
     assert again["actions"].shape == (2, 2)
+
+
+def test_planner_recipe_checks_a_runs_model_file(tmp_path):
+    recipe = _load_recipe()
+    kwargs = {"widths": [4, 8, 16]}
+    wm = build_world_model("acvg", 32, 2, **kwargs)
+    save_run_model(tmp_path / "model.pt", wm, "acvg", 32, 2, kwargs)
+    result = recipe.main(TINY_PLAN + ["--context-source", "random", "--checkpoint", str(tmp_path / "model.pt")])
+    assert result["actions"].shape == (2, 2)
+    record = torch.load(tmp_path / "model.pt", weights_only=True)
+    record["model_kwargs"] = {"widths": [4, 8, 32]}  # weights of another shape than the record describes
+    torch.save(record, tmp_path / "bad.pt")
+    with pytest.raises(SystemExit) as e:
+        recipe.main(TINY_PLAN + ["--context-source", "random", "--checkpoint", str(tmp_path / "bad.pt")])
+    assert str(e.value).startswith("error: ") and "bad.pt" in str(e.value) and "\n" not in str(e.value)
 
 
 def test_planner_recipe_with_simulator():

@@ -15,7 +15,7 @@ model:
     action_standardize: true
     actor_residual: true
     actor_autoregression: 3  # = context: its change adds to a linear predictor from the last 3 actions
-teacher_forcing: {generator: 1.0, dual: 0.5}
+teacher_forcing: {generator: 1.0, dual: 1.0}
 loss:
   reduction: mean
   discriminator:
