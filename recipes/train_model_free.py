@@ -230,7 +230,8 @@ def train_model_free(cfg: DictConfig) -> dict:
               "training_seeds": f"acvg_rl.data.recorder.reset_seed({cfg.seed}, 'train', i) for i < {resets.next_index}",
               "task": cfg.task.id, "seeds": seeds, "summary": summary, "config": resolved}
     folder = OutputFolder.claim(out, TOOL, outputs=OUTPUTS)
-    torch.save({"policy": policy.state_dict(), "value": value.cpu().state_dict(), "image_size": cfg.image_size,
+    torch.save({"kind": "model_free", "policy": policy.state_dict(), "value": value.cpu().state_dict(),
+                "image_size": cfg.image_size,
                 **convention.as_record(), "keys": list(policy.in_keys), "real_env_steps": real_env_steps},
                folder.staging / "policy.pt")
     (folder.staging / "eval.json").write_text(json.dumps(report, indent=1))

@@ -181,8 +181,11 @@ def train_policy(cfg: DictConfig) -> dict:
               "steps": cfg.steps, "imagined_steps": cfg.steps * cfg.batch * cfg.horizon, "context": context,
               "task": cfg.task.id, "seeds": seeds, "summary": summary, "config": resolved}
     folder = OutputFolder.claim(out, TOOL, outputs=OUTPUTS)
-    torch.save({"policy": policy.state_dict(), "value": value.cpu().state_dict(), "image_size": model.image_size,
-                "action_low": low.cpu().tolist(), "action_high": high.cpu().tolist(), "keys": list(policy.in_keys),
+    convention = model.action_convention  # what the real env needs to speak the policy's actions (load_policy)
+    normalizers = {} if convention is None else {"action_normalizers": list(convention.normalizers)}
+    torch.save({"kind": "imagination", "policy": policy.state_dict(), "value": value.cpu().state_dict(),
+                "image_size": model.image_size, **normalizers, "action_low": low.cpu().tolist(),
+                "action_high": high.cpu().tolist(), "keys": list(policy.in_keys),
                 "step": cfg.steps, "run": str(cfg.run)}, folder.staging / "policy.pt")
     (folder.staging / "eval.json").write_text(json.dumps(report, indent=1))
     with open(folder.staging / "episodes.csv", "w", newline="") as f:

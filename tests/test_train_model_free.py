@@ -17,10 +17,10 @@ from torchrl.collectors import Collector
 from torchrl.data import Bounded
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from acvg_rl.agents import make_stochastic_policy
+from acvg_rl.agents import load_policy, make_stochastic_policy
 from acvg_rl.config_rules import ConfigError
 from acvg_rl.control import control_seeds, make_goal_env
-from acvg_rl.world_model import ActionConvention, make_model_env
+from acvg_rl.world_model import ActionConvention
 
 from recipe_outputs import outcome as _outcome, steps_logged as _steps_logged, weights as _weights
 
@@ -88,13 +88,18 @@ def test_recipe_writes_the_agent_its_evaluation_and_the_real_steps_it_drew(whole
 def test_the_saved_policy_loads_and_acts_on_the_real_env_in_the_recorded_convention(whole_run):
     record = _weights(whole_run[0])
     low, high = torch.tensor(record["action_low"]), torch.tensor(record["action_high"])
-    policy = make_stochastic_policy(record["image_size"], Bounded(low, high, shape=low.shape))
-    policy.load_state_dict(record["policy"])
-    convention = ActionConvention.from_record(record)
-    assert convention.normalizers == pytest.approx((0.22, 2.84))  # the env's Box high
-    env = make_model_env(make_goal_env(record["image_size"], **TASK_KWARGS), convention, record["image_size"])
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(5, policy, tensordict=env.reset(seed=control_seeds(1000, 1)[0]), auto_reset=False)
+    agent = load_policy(whole_run[0] / "policy.pt")
+    assert agent.kind == "model_free" and agent.convention == ActionConvention.from_record(record)
+    assert agent.convention.normalizers == pytest.approx((0.22, 2.84))  # the env's Box high
+    by_hand = make_stochastic_policy(record["image_size"], Bounded(low, high, shape=low.shape))
+    by_hand.load_state_dict(record["policy"])
+    env = agent.real_env(make_goal_env(agent.image_size, **TASK_KWARGS))
+    with torch.no_grad():
+        rollout = env.rollout(5, agent.policy, tensordict=env.reset(seed=control_seeds(1000, 1)[0]), auto_reset=False)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):  # what the recipe's evaluation acts with
+            expected = by_hand(rollout.select(*by_hand.in_keys))["action"]
+    # loaded, it acts with the deterministic action (recomputed for the 5 steps at once: float noise of the batch)
+    torch.testing.assert_close(expected, rollout["action"], rtol=0, atol=1e-5)
     assert rollout["frame"].shape[1:] == (3, 32, 32)
     assert ((rollout["action"] >= low) & (rollout["action"] <= high)).all()
     env.close()

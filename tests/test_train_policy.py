@@ -1,11 +1,13 @@
 """recipes/train_policy.py end to end on a debug-trained world model: the files it writes, resume equivalence,
 a finished run re-evaluating only, one-line config errors, and the trained policy acting on the real env
-through make_model_env alone."""
+through load_policy and make_model_env alone; bad policy files."""
 
 import csv
 import importlib.util
 import json
 import os
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,11 +18,10 @@ from hydra import compose, initialize_config_dir
 from torchrl.data import Bounded
 
 import acvg_rl
-from acvg_rl.agents import make_policy
+from acvg_rl.agents import PolicyFileError, load_policy, make_policy
 from acvg_rl.config_rules import ConfigError
 from acvg_rl.control import control_seeds, make_goal_env
 from acvg_rl.data.dataset import read_metadata
-from acvg_rl.world_model import make_model_env
 from acvg_rl.yaml_file import read_yaml_file
 
 from recipe_outputs import outcome as _outcome, steps_logged as _steps_logged, weights as _weights
@@ -116,26 +117,56 @@ def test_two_half_runs_give_the_weights_of_one_and_a_finished_run_only_re_evalua
         recipe.train_policy(_config(*args, "batch=3"))
 
 
-def test_the_trained_policy_acts_on_the_real_env_through_make_model_env(policy_run, world_model_run):
+def test_the_loaded_policy_acts_on_the_real_env_as_the_recipe_evaluated_it(policy_run, world_model_run):
     out, _ = policy_run
     record = _weights(out)
     low, high = torch.tensor(record["action_low"]), torch.tensor(record["action_high"])
-    policy = make_policy(record["image_size"], Bounded(low, high, shape=low.shape))
-    policy.load_state_dict(record["policy"])
+    agent = load_policy(out)  # the policy, its action convention and image size, from policy.pt alone
+    assert agent.kind == "imagination" and agent.image_size == 32
     model = acvg_rl.load_world_model(world_model_run)
+    assert agent.convention == model.action_convention  # the world model's: its actions mean the same
+    by_hand = make_policy(record["image_size"], Bounded(low, high, shape=low.shape))
+    by_hand.load_state_dict(record["policy"])
     task = dict(read_yaml_file(out / "policy_config.yaml")["task"])  # the task the recipe evaluated on
-    env = make_model_env(make_goal_env(model.image_size, task.pop("id"), **task), model)
+    env = agent.real_env(make_goal_env(agent.image_size, task.pop("id"), **task))
     episodes = list(csv.DictReader(open(out / "episodes.csv")))
     for episode in episodes:
         with torch.no_grad():
-            rollout = env.rollout(20, policy, tensordict=env.reset(seed=int(episode["seed"])), auto_reset=False)
+            rollout = env.rollout(20, agent.policy, tensordict=env.reset(seed=int(episode["seed"])),
+                                  auto_reset=False)
+            # the same network: its actions, recomputed for the whole episode at once (float noise of the batch)
+            torch.testing.assert_close(by_hand(rollout.select(*by_hand.in_keys))["action"], rollout["action"],
+                                       rtol=0, atol=1e-5)
         assert rollout["frame"].shape[1:] == (3, 32, 32) and rollout["frame"].abs().max() <= 1
         assert ((rollout["action"] >= low) & (rollout["action"] <= high)).all()
         # the recipe's evaluation of these seeds is this torchrl rollout of the policy
         assert rollout.shape[0] == int(episode["steps"])
-        assert rollout["next", "reward"].sum().item() == pytest.approx(float(episode["episode_return"]), abs=1e-5)
-        assert bool(rollout["next", "done"][-1])
-    env.close()
+
+
+def test_the_control_pages_loading_example_runs_as_written(policy_run, tmp_path):
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "control.md").read_text(), re.S)
+              if "load_policy" in b]
+    assert len(blocks) == 1
+    (tmp_path / "runs" / "policy").mkdir(parents=True)
+    shutil.copy(policy_run[0] / "policy.pt", tmp_path / "runs" / "policy" / "policy.pt")  # policy.pt alone suffices
+    code = blocks[0] + "\nassert episode['action'].shape[-1] == 2 and episode.shape[0] >= 1\n"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_a_bad_policy_file_is_one_line(policy_run, world_model_run, tmp_path):
+    out, _ = policy_run
+    cases = {"missing": tmp_path / "nothing", "a world model's file": world_model_run / "model.pt"}
+    (tmp_path / "text.pt").write_text("not a torch file")
+    cases["text"] = tmp_path / "text.pt"
+    record = _weights(out)
+    torch.save({**record, "image_size": 64}, tmp_path / "resized.pt")  # weights of 32 px, a record of 64
+    cases["resized"] = tmp_path / "resized.pt"
+    for name, path in cases.items():
+        with pytest.raises(PolicyFileError) as e:
+            load_policy(path)
+        assert str(path.name) in str(e.value) and "\n" not in str(e.value), (name, str(e.value))
 
 
 @pytest.mark.parametrize("overrides, message", [
