@@ -12,8 +12,9 @@ MPPIPlanner inside an ImaginationEnv, re-planning every real step from the last 
 the imagined frames), MPC with the copy-last model (it knows nothing), random actions and the scripted
 driver; on request full speed straight ahead and the privileged route oracle (turn_goal). Success,
 collisions and timeouts are the env's own terminations. Writes OUT/control.json, episodes.csv,
-control.md and control.rrd (one episode, real and imagined frames side by side). Every option is a
-hydra override; see configs/control.yaml.
+control.md and control.rrd (one episode, real and imagined frames side by side); every finished episode is
+kept in OUT/progress.jsonl, so the same command again resumes a stopped run, and a larger `episodes` adds to a
+finished one. Every option is a hydra override; see configs/control.yaml.
 """
 
 from __future__ import annotations
@@ -33,11 +34,13 @@ from tqdm import tqdm
 from acvg_rl.control import (ForwardSpeedReward, GoalViewReward, MPCPolicy, RandomController, RouteOracle,
                              ScriptedReference, StraightAhead, control_seeds, make_goal_env, run_episode, summarise)
 from acvg_rl.control.episodes import SUMMARY_HEADER, summary_row
-from acvg_rl.control.config_check import claim_output_folder, validate_control_config
+from acvg_rl.control.config_check import OUTPUTS, TOOL, claim_output_folder, validate_control_config
+from acvg_rl.control.progress import PROGRESS_FILE, EpisodeProgress, progress_key
 from acvg_rl.data.errors import DataError
 from acvg_rl.data.transforms import float_to_frames
 from acvg_rl.evaluation.loading import load_run_model
 from acvg_rl.world_model import ActionConvention, build_world_model, make_model_env
+from acvg_rl.world_model.model_file import model_file_path
 from acvg_rl.training.setup import resolve_autocast, resolve_device
 
 
@@ -116,21 +119,31 @@ def control(cfg: DictConfig) -> dict:
         controllers["route_oracle"] = RouteOracle(gym_env)
 
     seeds = control_seeds(cfg.seed, cfg.episodes)
+    # Every finished episode is committed to OUT/progress.jsonl: the same command again resumes from it.
+    key = progress_key(OmegaConf.to_container(cfg, resolve=True), [model_file_path(r) for r in cfg.runs])
+    progress = EpisodeProgress(cfg.out, TOOL, key, overwrite=bool(cfg.overwrite), outputs=OUTPUTS)
     folder = claim_output_folder(cfg)  # staged, then moved in: never over a file control did not write
     out = folder.staging
+    if progress.resumed:
+        print(f"resuming: {progress.resumed} finished episodes in {Path(cfg.out) / PROGRESS_FILE}")
     record_label = _record_label(cfg, controllers)
+    recorded = (Path(cfg.out) / "control.rrd").is_file()
     summaries, rows = {}, []
     for label, controller in controllers.items():
         results = []
         for i, seed in enumerate(tqdm(seeds, desc=label, disable=not cfg.progress, leave=False)):
-            recorder = None
-            if label == record_label and i == cfg.record.episode:
-                recorder = _EpisodeRecorder(out / "control.rrd", label, controller)
+            record = label == record_label and i == cfg.record.episode
+            done = progress.get(label, seed)
+            if done is not None and not (record and not recorded):  # (a lost recording is run again: seeded)
+                results.append(done)
+                continue
+            recorder = _EpisodeRecorder(out / "control.rrd", label, controller) if record else None
             if isinstance(controller, MPCPolicy):
                 torch.manual_seed(seed)  # torchrl's planners draw candidates from the global generator
             results.append(run_episode(envs.get(label, env), controller, seed, on_step=recorder))
             if recorder is not None:
                 recorder.close()
+            progress.add(label, results[-1])
         summaries[label] = summarise(results)
         rows += [{"controller": label, **r.row()} for r in results]
         s = summaries[label]

@@ -142,5 +142,21 @@ def test_overwrite_writes_beside_a_users_files_and_never_over_them(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert snapshot(tmp_path)["results/notes.md"] == before["results/notes.md"]
     files = json.loads((out / MANIFEST).read_text())["files"]
-    assert set(files) == {"control.json", "episodes.csv", "control.md", "control.rrd", "control_config.yaml"}
+    assert set(files) == {"control.json", "episodes.csv", "control.md", "control.rrd", "control_config.yaml",
+                          "progress.jsonl"}
     assert sorted(p.name for p in out.iterdir()) == sorted([*files, MANIFEST, "notes.md"])
+
+
+def test_a_progress_file_it_cannot_read_is_one_line_and_a_users_is_never_read(tmp_path):
+    out = tmp_path / "results"
+    args = ("references=[random]", "episodes=1", "task.max_steps=2", f"out={out}")
+    assert control(*args).returncode == 0
+    (out / "progress.jsonl").write_text("{not json\n")  # its own file, damaged
+    before = snapshot(tmp_path)
+    one_line_error(control(*args), "progress.jsonl: cannot be read to resume")
+    assert snapshot(tmp_path) == before
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "progress.jsonl").write_text("a user's file")  # a name control writes, not written by control
+    one_line_error(control(*args[:-1], f"out={mine}", "overwrite=true"), "'progress.jsonl'", "did not write it")
+    assert (mine / "progress.jsonl").read_text() == "a user's file"

@@ -1,6 +1,8 @@
 """MPC in imagination on the real EgoCorridorGoal env: the image-space score, the evaluation seeds, the
 loop end to end with both torchrl planners, outcomes taken from the env, and recipes/control.py."""
 
+import csv
+import importlib.util
 import json
 import os
 import subprocess
@@ -9,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
 from acvg_rl.control import (MPCPolicy, RandomController, ScriptedReference, control_seeds, make_goal_env,
                              run_episode, summarise)
@@ -129,6 +132,62 @@ def test_control_recipe_writes_the_table(tmp_path):
     assert (out / "control.rrd").stat().st_size > 0 and "| MPC acvg (cem) |" in (out / "control.md").read_text()
     rows = (out / "episodes.csv").read_text().splitlines()
     assert len(rows) == 1 + 6 * 2
+
+
+def _control_recipe():
+    spec = importlib.util.spec_from_file_location("control_recipe", ROOT / "recipes" / "control.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _outcomes(out: Path) -> list[tuple]:
+    """episodes.csv without the measured latency."""
+    rows = csv.DictReader(open(out / "episodes.csv"))
+    return [(r["controller"], r["seed"], r["success"], r["collided"], r["steps"], r["episode_return"]) for r in rows]
+
+
+def test_control_recipe_resumes_a_stopped_run_to_the_uninterrupted_runs_episodes(tmp_path, monkeypatch):
+    (tmp_path / "acvg").mkdir()
+    save_run_model(tmp_path / "acvg" / "model.pt", _debug_model(), "acvg", 32, 2, dict(DEBUG_MODEL))
+    recipe = _control_recipe()
+    base = [f"runs=[{tmp_path / 'acvg'}]", "references=[copy_last,random]", "task.max_steps=3", "mpc.context=3",
+            "mpc.horizon=2", "mpc.candidates=4", "mpc.top_k=2", "mpc.optim_steps=1", "progress=false"]
+
+    def config(*overrides):
+        with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+            return compose(config_name="control", overrides=[*base, *overrides])
+
+    recipe.control(config("episodes=3", f"out={tmp_path / 'whole'}"))
+    real, ran = recipe.run_episode, []
+
+    class Stopped(Exception):
+        pass
+
+    def counted(*args, stop_after=None, **kwargs):
+        if stop_after is not None and len(ran) == stop_after:
+            raise Stopped
+        ran.append(args[2])
+        return real(*args, **kwargs)
+
+    stopped = tmp_path / "stopped"
+    monkeypatch.setattr(recipe, "run_episode", lambda *a, **k: counted(*a, stop_after=4, **k))
+    with pytest.raises(Stopped):  # stopped after 4 of the 9 episodes (3 controllers x 3)
+        recipe.control(config("episodes=3", f"out={stopped}"))
+    assert (stopped / "progress.jsonl").is_file() and not (stopped / "control.json").exists()
+    monkeypatch.setattr(recipe, "run_episode", counted)
+    ran.clear()
+    recipe.control(config("episodes=3", f"out={stopped}"))
+    # the 5 left, and the recorded episode again (its recording was lost with the stopped run)
+    assert len(ran) == 5 + 1 and (stopped / "control.rrd").stat().st_size > 0
+    assert _outcomes(stopped) == _outcomes(tmp_path / "whole")
+    ran.clear()
+    recipe.control(config("episodes=4", f"out={stopped}"))  # one more episode per controller, the rest kept
+    assert ran == [control_seeds(1000, 4)[-1]] * 3
+    assert _outcomes(stopped)[:3] == _outcomes(tmp_path / "whole")[:3]
+    ran.clear()
+    recipe.control(config("episodes=4", "task.max_steps=2", f"out={stopped}"))  # another task: starts over
+    assert len(ran) == 12
 
 
 @pytest.mark.parametrize("override, message", [

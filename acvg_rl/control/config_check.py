@@ -27,7 +27,7 @@ from acvg_rl.reporting.output_folder import OutputFolder, check_output_folder
 CONFIG_FILE = "configs/control.yaml"
 TOOL = "control"
 #: What recipes/control.py writes into `out`: never over a file of these names it did not write.
-OUTPUTS = ("control.json", "episodes.csv", "control.md", "control.rrd", f"{TOOL}_config.yaml")
+OUTPUTS = ("control.json", "episodes.csv", "control.md", "control.rrd", f"{TOOL}_config.yaml", "progress.jsonl")
 MAX_RUNS = 32
 MAX_EPISODES = 10_000
 MAX_SEED = 2 ** 31 - 1
