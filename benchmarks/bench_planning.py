@@ -1,7 +1,7 @@
 """Planning speed: one MPC decision, each candidate encoded apart (the baseline) against the shared first step,
 fp32 against bf16 autocast.
 
-    python benchmarks/bench_planning.py [--threads 1] [--decisions 40] [--planner cem] [--write]
+    python benchmarks/bench_planning.py [--threads 1] [--decisions 40] [--planner cem] [--compile] [--write]
 
 One decision of `acvg_rl.control.MPCPolicy` (warm the model up on the last K real frames, then torchrl's CEM
 or MPPI planner inside the `ImaginationEnv`, with its default goal-view and forward-speed rewards), with the
@@ -13,7 +13,9 @@ control recipe's `precision=fp32`) and torch.bfloat16 (`precision=bf16`; `auto` 
 AVX512-BF16 or AMX), timed in turns, decision by decision, each carrying its own K-frame history; medians after
 warm-up, spread 10th-90th percentile. "carried warm-up" steps the last decision's state once instead of warming
 up over K-1 frames (`warm_start="carry"`); "actor prior, half" plans with the actor prior at half the optimisation
-steps (half the imagined frames: the compute at which the prior is compared in docs/control.md). The bf16
+steps (half the imagined frames: the compute at which the prior is compared in docs/control.md); with --compile,
+"compiled step" runs the carried warm-up with the generator's step compiled by torch.compile (inductor, frozen
+weights; compiled during the warm-up decisions, not timed). The bf16
 variants run only where the CPU computes bf16 natively (AVX512-BF16 or AMX). `--write` saves results_planning.json and regenerates benchmarks/results.md.
 """
 
@@ -59,6 +61,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--decisions", type=int, default=40)
     p.add_argument("--warmup", type=int, default=6)
     p.add_argument("--planner", default="cem", choices=["cem", "mppi"])
+    p.add_argument("--compile", action="store_true",
+                   help="also time the carried warm-up with the generator's step compiled (torch.compile, inductor)")
     p.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts the JSON and results.md")
     p.add_argument("--write", action="store_true", help="save results_planning.json and regenerate results.md")
     args = p.parse_args(argv)
@@ -71,6 +75,13 @@ def main(argv: list[str] | None = None) -> dict:
     carry = {**mpc, "warm_start": "carry"}
     variants = {BASELINE: (every_row, None, "none", mpc), "fp32": (wm, None, "none", mpc),
                 "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}
+    if args.compile:  # a lever measured, not an option of the product: the generator's step through inductor
+        import torch._inductor.config as inductor_config
+
+        inductor_config.freezing = True  # weights as constants: oneDNN's prepacked convolutions
+        compiled = copy.deepcopy(wm)
+        compiled.generator._step = torch.compile(compiled.generator._step, dynamic=False)
+        variants["fp32, carried warm-up, compiled step"] = (compiled, None, "none", carry)
     if cpu_has_fast_bf16():  # emulated elsewhere, many times slower: not a variant anyone would run
         variants.update({"bf16": (wm, torch.bfloat16, "none", mpc),
                          "bf16, carried warm-up": (wm, torch.bfloat16, "none", carry),
