@@ -236,3 +236,17 @@ def test_paired_pools_a_label_over_files_and_refuses_one_seed_twice(tmp_path, ca
     assert "| A | B | 2 | +1.00" in capsys.readouterr().out  # seeds 1 and 3 pooled
     with pytest.raises(SystemExit, match="ran seed 1"):
         paired_main([str(tmp_path / "a.csv"), str(tmp_path / "c.csv"), "--pair", "A", "B"])
+
+
+def test_paired_labels_a_one_agent_file_by_its_folder(tmp_path, capsys):
+    from acvg_rl.control.paired import main as paired_main
+
+    (tmp_path / "ppo").mkdir()
+    (tmp_path / "ppo" / "episodes.csv").write_text(  # as recipes/train_model_free.py writes it: no controller column
+        "seed,success,collided,truncated,steps,episode_return,latency_ms_mean\n1,True,False,False,10,0.0,1.0\n"
+        "3,False,True,False,10,0.0,1.0\n")
+    (tmp_path / "control.csv").write_text("controller,seed,success,collided,truncated,steps,episode_return,"
+                                          "latency_ms_mean\nA,1,False,False,True,10,0.0,1.0\nA,3,False,False,True,"
+                                          "10,0.0,1.0\n")
+    paired_main([str(tmp_path / "ppo" / "episodes.csv"), str(tmp_path / "control.csv"), "--pair", "ppo", "A"])
+    assert "| ppo | A | 2 | +0.50" in capsys.readouterr().out

@@ -13,10 +13,13 @@ from acvg_rl.evaluation.intervals import mean_ci
 
 
 def read_episodes(path: str | Path) -> dict[str, dict[int, dict[str, Any]]]:
-    """episodes.csv of `recipes/control.py` -> {controller: {seed: row}} (success / collided as bools)."""
+    """episodes.csv of `recipes/control.py` -> {controller: {seed: row}} (success / collided as bools). A file
+    with no controller column (recipes/train_policy.py's, recipes/train_model_free.py's: one agent) is labelled
+    by its folder's name."""
     out: dict[str, dict[int, dict[str, Any]]] = {}
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
+            row.setdefault("controller", Path(path).resolve().parent.name)
             row = {**row, "success": row["success"] == "True", "collided": row["collided"] == "True",
                    "steps": int(row["steps"])}
             out.setdefault(row["controller"], {})[int(row["seed"])] = row
