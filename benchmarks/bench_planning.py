@@ -1,7 +1,7 @@
 """Planning speed: one MPC decision, each candidate encoded apart (the baseline) against the shared first step,
 fp32 against bf16 autocast.
 
-    python benchmarks/bench_planning.py [--threads 1] [--decisions 40] [--planner cem] [--compile] [--write]
+    python benchmarks/bench_planning.py [--threads 1] [--decisions 40] [--planner cem] [--compile] [--profile] [--write]
 
 One decision of `acvg_rl.control.MPCPolicy` (warm the model up on the last K real frames, then torchrl's CEM
 or MPPI planner inside the `ImaginationEnv`, with its default goal-view and forward-speed rewards), with the
@@ -55,6 +55,21 @@ def observations(n: int, size: int = 64) -> list[TensorDict]:
                        goal=torch.rand(3, size, size, generator=g) * 2 - 1) for _ in range(n)]
 
 
+def operator_shares(policy: MPCPolicy, history: TensorDict, decisions: int = 10, top: int = 6) -> dict[str, float]:
+    """The share of the operators' own CPU time (torch.profiler) of the `top` costliest operators, over `decisions`
+    decisions of `policy`: where a decision's time goes."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for obs in observations(decisions):
+            td = obs.clone().update(history)
+            policy(td)
+            history = td.get("next").select("mpc")
+    ops = [(e.key, e.self_cpu_time_total) for e in prof.key_averages()]
+    total = sum(t for _, t in ops)
+    return {key: t / total for key, t in sorted(ops, key=lambda o: -o[1])[:top]}
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=1, help="the control recipe's default num_threads is 1")
@@ -63,6 +78,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--planner", default="cem", choices=["cem", "mppi"])
     p.add_argument("--compile", action="store_true",
                    help="also time the carried warm-up with the generator's step compiled (torch.compile, inductor)")
+    p.add_argument("--profile", action="store_true",
+                   help="also profile the carried warm-up: the share of each costliest operator's CPU time")
     p.add_argument("--results-dir", type=Path, default=HERE, help="where --write puts the JSON and results.md")
     p.add_argument("--write", action="store_true", help="save results_planning.json and regenerate results.md")
     args = p.parse_args(argv)
@@ -102,6 +119,9 @@ def main(argv: list[str] | None = None) -> dict:
     result = {"machine": machine_info(args.threads), "command": command_line(), "fast_bf16": cpu_has_fast_bf16(),
               "decisions": args.decisions, "planner": args.planner, "mpc": mpc, "rows": rows,
               "baseline": BASELINE, "speedup": rows[BASELINE]["median_ms"] / min(r["median_ms"] for r in rows.values())}
+    if args.profile:
+        name = "fp32, carried warm-up"
+        result["profile"] = {"variant": name, "shares": operator_shares(policies[name], history[name])}
     report("planning", result, args.results_dir if args.write else None)
     return result
 

@@ -113,6 +113,10 @@ def planning(r: dict) -> list[str]:
     for name, row in rows.items():
         lines.append(f"| {name} | {row['median_ms']:.1f} | {row['p10_ms']:.1f}-{row['p90_ms']:.1f} | "
                      f"{_x(base, row['median_ms'])} |")
+    if "profile" in r:  # --profile: where the time of a decision goes
+        shares = ", ".join(f"`{op}` {100 * share:.0f}%" for op, share in r["profile"]["shares"].items())
+        lines += ["", f"Where a decision's time goes (\"{r['profile']['variant']}\", torch.profiler, the share of "
+                      f"the operators' own CPU time): {shares}."]
     return lines
 
 
