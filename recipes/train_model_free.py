@@ -50,6 +50,7 @@ from acvg_rl.config_rules import (check_known_keys, check_same_training, BOOL, T
                                   check_device, fail, integer, is_int, lookup, number, one_of, optional, resolve)
 from acvg_rl.control import control_seeds, make_goal_env, run_episode, summarise
 from acvg_rl.data.recorder import reset_seed
+from acvg_rl.envs import NoRouteError
 from acvg_rl.envs.ego_corridor import MAX_IMAGE_SIZE
 from acvg_rl.control.config_check import check_goal_task
 from acvg_rl.control.episodes import SUMMARY_HEADER, summary_row
@@ -62,6 +63,8 @@ from acvg_rl.world_model import ActionConvention, make_model_env
 CONFIG_FILE = "configs/model_free.yaml"
 TOOL = "train_model_free"
 #: what the recipe writes into `out` (never over a file of these names it did not write)
+#: training seeds in a row whose floor plans may have no usable route before the run stops
+MAX_SKIPPED_PLANS = 100
 OUTPUTS = ("policy.pt", "eval.json", "episodes.csv", "results.md", "model_free_config.yaml", "training")
 #: the keys a checkpoint was trained with: a resume must keep them (real_steps and eval.* may change)
 TRAINING_KEYS = ("seed", "image_size", "frames_per_batch", "ppo_epochs", "minibatch", "lr", "clip_epsilon", "gamma",
@@ -81,18 +84,26 @@ def main(cfg: DictConfig) -> dict:
 
 class TrainingResets(gym.Wrapper):
     """A goal env whose every reset takes the next seed of the training stream `training_seed(seed, i)`: even
-    numbers, so no training episode is on the floor plan of an evaluation episode (`control_seeds`: odd)."""
+    numbers, so no training episode is on the floor plan of an evaluation episode (`control_seeds`: odd). A seed
+    whose floor plan has no route the task can use (`NoRouteError`) is passed over for the next one (`skipped`
+    counts them); `next_index` counts every seed drawn, so a resume draws the same stream."""
 
-    def __init__(self, env: gym.Env, seed: int, next_index: int = 0) -> None:
+    def __init__(self, env: gym.Env, seed: int, next_index: int = 0, max_skips: int = MAX_SKIPPED_PLANS) -> None:
         super().__init__(env)
-        self.seed, self.next_index = int(seed), int(next_index)
+        self.seed, self.next_index, self.max_skips, self.skipped = int(seed), int(next_index), int(max_skips), 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
         if seed is not None:
             raise ValueError(f"TrainingResets: reset(seed={seed}): training resets take the training stream's seeds")
-        drawn = training_seed(self.seed, self.next_index)
-        self.next_index += 1
-        return self.env.reset(seed=drawn, options=options)
+        for _ in range(self.max_skips):
+            drawn = training_seed(self.seed, self.next_index)
+            self.next_index += 1
+            try:
+                return self.env.reset(seed=drawn, options=options)
+            except NoRouteError:
+                self.skipped += 1
+        raise RuntimeError(f"TrainingResets: {self.max_skips} training seeds in a row up to {drawn} drew floor plans "
+                           f"with no usable route; check the task's parameters")
 
 
 def training_seed(seed: int, index: int) -> int:

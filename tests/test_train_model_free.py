@@ -202,3 +202,32 @@ def test_the_command_line_needs_a_budget_and_refuses_in_one_line(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith(start) and "Traceback" not in proc.stderr, proc.stderr
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt"] and not (tmp_path / "new").exists()
+
+
+def test_a_training_seed_whose_plan_has_no_route_is_passed_over(recipe):
+    import gymnasium as gym
+
+    from acvg_rl.envs import NoRouteError
+
+    class Planless(gym.Env):  # the goal env's reset on seeds whose floor plan has no usable route
+        observation_space = gym.spaces.Discrete(1)
+        action_space = gym.spaces.Discrete(1)
+
+        def __init__(self, planless):
+            self.planless, self.seeds = set(planless), []
+
+        def reset(self, *, seed=None, options=None):
+            if seed in self.planless:
+                raise NoRouteError(f"plan seed {seed}: no route")
+            self.seeds.append(seed)
+            return 0, {}
+
+    stream = [recipe.training_seed(3, i) for i in range(4)]
+    env = Planless(stream[1:3])
+    resets = recipe.TrainingResets(env, 3)
+    resets.reset()
+    resets.reset()  # the second and third seeds are passed over: the fourth
+    assert env.seeds == [stream[0], stream[3]] and (resets.next_index, resets.skipped) == (4, 2)
+    stuck = recipe.TrainingResets(Planless([recipe.training_seed(3, i) for i in range(3)]), 3, max_skips=3)
+    with pytest.raises(RuntimeError, match="3 training seeds in a row"):
+        stuck.reset()

@@ -9,7 +9,7 @@ import gymnasium as gym
 from acvg_rl.envs.controller import ScriptedController
 from acvg_rl.envs.ego_corridor import EGO_CORRIDOR_ID, MAX_ANGULAR_VELOCITY, MAX_LINEAR_VELOCITY, EgoCorridorEnv
 from acvg_rl.envs.floor_plan import FloorPlan
-from acvg_rl.envs.goal_task import EGO_CORRIDOR_GOAL_ID, EgoCorridorGoalEnv
+from acvg_rl.envs.goal_task import EGO_CORRIDOR_GOAL_ID, EgoCorridorGoalEnv, NoRouteError
 from acvg_rl.envs.renderer import Renderer, cast_rays
 from acvg_rl.envs.turn_goal_task import EGO_CORRIDOR_TURN_GOAL_ID, EgoCorridorTurnGoalEnv
 
@@ -30,6 +30,7 @@ __all__ = [
     "EgoCorridorGoalEnv",
     "EgoCorridorTurnGoalEnv",
     "FloorPlan",
+    "NoRouteError",
     "Renderer",
     "ScriptedController",
     "cast_rays",

@@ -21,6 +21,10 @@ MAX_STEPS = 100_000
 _MAX_ROUTE_NODES = 1000
 
 
+class NoRouteError(RuntimeError):
+    """The floor plan of a reset seed has no route the task can use (a reset raises it; the next seed may)."""
+
+
 class EgoCorridorGoalEnv(EgoCorridorEnv):
     """EgoCorridor with a task: drive to a goal region down the corridor graph within a step budget,
     touching no wall and no pedestrian. The goal is given as a picture (image-goal navigation).
@@ -134,14 +138,14 @@ class EgoCorridorGoalEnv(EgoCorridorEnv):
         plan, rng = self.plan, self.np_random
         usable = [i for i in range(len(plan.nodes)) if plan.neighbours[i]]
         if not usable:
-            raise RuntimeError(f"plan seed {self.plan_seed}: the floor plan has no corridor to route along")
+            raise NoRouteError(f"plan seed {self.plan_seed}: the floor plan has no corridor to route along")
         route = [usable[int(rng.integers(len(usable)))]]
         route.append(plan.neighbours[route[0]][int(rng.integers(len(plan.neighbours[route[0]])))])
         length = float(np.linalg.norm(plan.nodes[route[1]] - plan.nodes[route[0]]))
         needed = self.spawn_offset + self.goal_distance
         while length < needed + 1e-6:  # extend at the junction, never straight back when avoidable
             if len(route) > _MAX_ROUTE_NODES:
-                raise RuntimeError(f"plan seed {self.plan_seed}: no route of {needed:g} m within {_MAX_ROUTE_NODES} "
+                raise NoRouteError(f"plan seed {self.plan_seed}: no route of {needed:g} m within {_MAX_ROUTE_NODES} "
                                    f"corridors (its corridors have no length?)")
             here, prev = route[-1], route[-2]
             options = [j for j in plan.neighbours[here] if j != prev] or plan.neighbours[here]

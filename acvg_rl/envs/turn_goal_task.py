@@ -12,7 +12,7 @@ import numpy as np
 from acvg_rl.envs.ego_corridor import (_PEDESTRIAN_SPEED, MAX_LINEAR_VELOCITY, MAX_PEDESTRIANS, _Crowd, _int_in,
                                        _number_in)
 from acvg_rl.envs.floor_plan import FloorPlan
-from acvg_rl.envs.goal_task import MAX_ROUTE_LENGTH, EgoCorridorGoalEnv, _along
+from acvg_rl.envs.goal_task import MAX_ROUTE_LENGTH, EgoCorridorGoalEnv, NoRouteError, _along
 
 #: The gymnasium id of the turn task, registered by importing `acvg_rl.envs`.
 EGO_CORRIDOR_TURN_GOAL_ID = "acvg_rl/EgoCorridorTurnGoal-v0"
@@ -162,7 +162,7 @@ class EgoCorridorTurnGoalEnv(EgoCorridorGoalEnv):
             self.turn_node = j
             self._crossing = self._draw_crossing(i, j, k, to_turn)
             return np.array([x, y, (theta + math.pi) % (2 * math.pi) - math.pi]), goal
-        raise RuntimeError(f"plan seed {self.plan_seed}: no route turning at a junction of >= {self.min_branches} "
+        raise NoRouteError(f"plan seed {self.plan_seed}: no route turning at a junction of >= {self.min_branches} "
                            f"corridors with a hidden goal {low}-{high} m away in {_ROUTE_ATTEMPTS} tries")
 
     def _draw_crossing(self, i: int, j: int, k: int, to_turn: float) -> list[tuple[float, float, float, int, int]]:
