@@ -3,12 +3,12 @@
 __version__ = "0.1.0"
 
 
-def load_world_model(path, device="cpu"):
-    """A trained run (its folder or model.pt) as a frozen world model in eval mode:
-    `acvg_rl.world_model.load_world_model`."""
+def load_world_model(path, device="cpu", channels_last=True):
+    """A trained run (its folder or model.pt) as a frozen world model in eval mode, its weights channels_last
+    unless told otherwise: `acvg_rl.world_model.load_world_model`."""
     from acvg_rl.world_model.loading import load_world_model as load
 
-    return load(path, device)
+    return load(path, device, channels_last)
 
 
 def run_dataset(path):

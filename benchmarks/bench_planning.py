@@ -13,7 +13,9 @@ control recipe's `precision=fp32`) and torch.bfloat16 (`precision=bf16`; `auto` 
 AVX512-BF16 or AMX), timed in turns, decision by decision, each carrying its own K-frame history; medians after
 warm-up, spread 10th-90th percentile. "carried warm-up" steps the last decision's state once instead of warming
 up over K-1 frames (`warm_start="carry"`); "actor prior, half" plans with the actor prior at half the optimisation
-steps (half the imagined frames: the compute at which the prior is compared in docs/control.md); with --compile,
+steps (half the imagined frames: the compute at which the prior is compared in docs/control.md); "NCHW weights" is
+"fp32" with the model's weights NCHW instead of channels_last (`load_world_model(..., channels_last=False)`, the
+control recipe's `channels_last=false`); with --compile,
 "compiled step" runs the carried warm-up with the generator's step compiled by torch.compile (inductor, frozen
 weights; compiled during the warm-up decisions, not timed). The bf16
 variants run only where the CPU computes bf16 natively (AVX512-BF16 or AMX). `--write` saves results_planning.json and regenerates benchmarks/results.md.
@@ -90,7 +92,9 @@ def main(argv: list[str] | None = None) -> dict:
     mpc = {k: v for k, v in OmegaConf.to_container(CONTROL.mpc).items() if k in PLANNER_KEYS}
     half = {**mpc, "optim_steps": max(1, mpc["optim_steps"] // 2)}  # half the imagined steps per decision
     carry = {**mpc, "warm_start": "carry"}
+    nchw = make_model(False)  # the layout models loaded in before load_world_model's channels_last
     variants = {BASELINE: (every_row, None, "none", mpc), "fp32": (wm, None, "none", mpc),
+                "fp32, NCHW weights": (nchw, None, "none", mpc),
                 "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}
     if args.compile:  # a lever measured, not an option of the product: the generator's step through inductor
         import torch._inductor.config as inductor_config

@@ -102,13 +102,15 @@ def planning(r: dict) -> list[str]:
     base = rows[baseline]["median_ms"]
     compiled = ("; \"compiled step\": the generator's step through torch.compile, inductor, frozen weights"
                 if any("compiled" in name for name in rows) else "")
+    nchw = ("; \"NCHW weights\": the model's weights NCHW (the control recipe's `channels_last=false`), every other "
+            "variant's channels_last" if any("NCHW" in name for name in rows) else "")
     lines = [f"Baseline: \"{baseline}\": fp32 imagination (`precision=fp32`, configs/control.yaml's default) "
              f"with every candidate's first imagined step encoded apart (before the candidates shared it), "
              f"interleaved with the other variants over the same observations. One decision of the control recipe's "
              f"MPC ({r['planner']}, K={mpc['context']}, horizon {mpc['horizon']}, {mpc['candidates']} candidates, "
              f"{mpc['optim_steps']} optimisation steps; \"carried warm-up\": the last decision's state stepped once "
              f"instead of K-1 warm-up frames; \"half\": with the actor prior and half the optimisation "
-             f"steps{compiled}), the cpu preset's ACVG at 64x64, {r['machine'].get('threads', 1)} thread(s).", "",
+             f"steps{compiled}{nchw}), the cpu preset's ACVG at 64x64, {r['machine'].get('threads', 1)} thread(s).", "",
              "| variant | ms / decision (median) | p10-p90 | speed-up |", "|---|---:|---:|---:|"]
     for name, row in rows.items():
         lines.append(f"| {name} | {row['median_ms']:.1f} | {row['p10_ms']:.1f}-{row['p90_ms']:.1f} | "

@@ -20,6 +20,7 @@ num_threads: 1        # torch CPU threads (null: torch's default)
 precision: fp32       # the imagined steps: fp32 | auto (bf16 autocast where fast: CUDA with bf16, CPUs with
                       # AVX512-BF16 or AMX) | bf16. bf16 decides faster on CPUs with AMX (benchmarks/results.md,
                       # "Planning"); fp32 keeps the choices of docs/control.md
+channels_last: true   # the models' weights NHWC: the same choices to float rounding, faster convolutions on CPUs
 progress: true
 
 action_normalizers: null   # for runs whose model.pt records none (and copy_last without runs): null, the env's action-space high

@@ -62,7 +62,7 @@ def control(cfg: DictConfig) -> dict:
 
     models: dict[str, Any] = {}
     for run in cfg.runs:
-        model, record = load_run_model(run, device)
+        model, record = load_run_model(run, device, channels_last=bool(cfg.channels_last))
         label = record["model_name"] if record["model_name"] not in models else Path(run).resolve().name
         if label in models:
             raise SystemExit(f"error: two runs would both be called {label!r}; give them distinct folder names")

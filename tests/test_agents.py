@@ -52,6 +52,24 @@ def test_loaded_run_is_frozen_in_eval_mode_with_the_training_convention(run, mod
     torch.testing.assert_close(space.high, torch.tensor(c.high))
 
 
+def test_loaded_channels_last_imagines_what_the_nchw_model_does(run, model, buffer):
+    assert model.generator.decoder.head.weight.is_contiguous(memory_format=torch.channels_last)
+    nchw = acvg_rl.load_world_model(run, channels_last=False)
+    assert nchw.generator.decoder.head.weight.is_contiguous()
+    contexts = ContextSampler(buffer, context=3, goal_offset=(2, 4))
+    actions = torch.linspace(-1, 1, 8).reshape(4, 1, 2).expand(4, 2, 2).contiguous()
+    frames = []
+    for m in (model, nchw):
+        torch.manual_seed(0)
+        env = ImaginationEnv(m, context_source=contexts, batch_size=[2])
+        td = env.reset()
+        for a in actions:
+            td = env.step(td.set("action", env.action_spec.project(a)))["next"]
+        frames.append(td["frame"])
+    torch.testing.assert_close(frames[0], frames[1], atol=1e-4, rtol=1e-4)
+    assert frames[0].std() > 0.05  # imagined pictures, not a constant
+
+
 def test_imagination_builds_no_graph_unless_differentiable(model, buffer):
     contexts = ContextSampler(buffer, context=3, goal_offset=(2, 4))
     reward = [GoalViewReward(), ForwardSpeedReward()]

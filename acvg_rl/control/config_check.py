@@ -60,6 +60,7 @@ def validate_control_config(cfg: DictConfig) -> None:
         "overwrite": BOOL,
         "num_threads": optional(integer(1, MAX_THREADS)),
         "progress": BOOL,
+        "channels_last": BOOL,
         "action_normalizers": optional(list_of(number(0, strict=True), min_len=2, max_len=2)),
         "record.enabled": BOOL,
         "record.controller": optional(TEXT),

@@ -25,20 +25,25 @@ def save_world_model(path: str | Path, model: ACVGWorldModel, name: str, image_s
     return Path(path)
 
 
-def model_from_record(record: dict, device: torch.device | str = "cpu") -> ACVGWorldModel:
-    """The world model a model.pt record describes, with its weights and action convention, in eval mode."""
+def model_from_record(record: dict, device: torch.device | str = "cpu", channels_last: bool = False) -> ACVGWorldModel:
+    """The world model a model.pt record describes, with its weights and action convention, in eval mode;
+    with `channels_last`, its convolution weights laid out NHWC (the same results to float rounding, faster
+    convolutions at few channels on CPUs: benchmarks/results.md, "Planning")."""
     model = build_world_model(record["model_name"], record["image_size"], record["action_dim"], **record["model_kwargs"])
     model.load_state_dict(record["model"])
     model.action_convention = ActionConvention.from_record(record)
-    return model.to(device).eval()
+    model = model.to(device)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    return model.eval()
 
 
-def load_world_model(path: str | Path, device: torch.device | str = "cpu") -> ACVGWorldModel:
+def load_world_model(path: str | Path, device: torch.device | str = "cpu", channels_last: bool = True) -> ACVGWorldModel:
     """The trained world model of a run folder of `recipes/train_acvg.py` (or of its model.pt), ready for
     agents: the trained preset rebuilt, its weights loaded, in eval mode and frozen (no parameter requires a
     gradient), with the action convention it was trained with (`model.action_convention`, None for runs
-    saved before it was recorded). An `ImaginationEnv` over it imagines without autograd unless built with
-    `differentiable=True`."""
-    model = model_from_record(read_model_file(path), device)
+    saved before it was recorded), its weights channels_last (NHWC, as it was trained; `channels_last=False`
+    for NCHW). An `ImaginationEnv` over it imagines without autograd unless built with `differentiable=True`."""
+    model = model_from_record(read_model_file(path), device, channels_last)
     model.requires_grad_(False)
     return model
