@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> dict:
     mpc = {k: v for k, v in OmegaConf.to_container(CONTROL.mpc).items() if k in PLANNER_KEYS}
     half = {**mpc, "optim_steps": max(1, mpc["optim_steps"] // 2)}  # half the imagined steps per decision
     carry = {**mpc, "warm_start": "carry"}
-    nchw = make_model(False)  # the layout models loaded in before load_world_model's channels_last
+    nchw = make_model(False)  # load_world_model(..., channels_last=False): NCHW weights
     variants = {BASELINE: (every_row, None, "none", mpc), "fp32": (wm, None, "none", mpc),
                 "fp32, NCHW weights": (nchw, None, "none", mpc),
                 "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}

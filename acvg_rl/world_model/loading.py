@@ -32,10 +32,8 @@ def model_from_record(record: dict, device: torch.device | str = "cpu", channels
     model = build_world_model(record["model_name"], record["image_size"], record["action_dim"], **record["model_kwargs"])
     model.load_state_dict(record["model"])
     model.action_convention = ActionConvention.from_record(record)
-    model = model.to(device)
-    if channels_last:
-        model = model.to(memory_format=torch.channels_last)
-    return model.eval()
+    layout = torch.channels_last if channels_last else torch.preserve_format
+    return model.to(device, memory_format=layout).eval()
 
 
 def load_world_model(path: str | Path, device: torch.device | str = "cpu", channels_last: bool = True) -> ACVGWorldModel:
