@@ -100,7 +100,7 @@ def control(cfg: DictConfig) -> dict:
     for name, model in models.items():
         for planner in cfg.planners:
             for prior in priors:
-                label = f"MPC {name} ({planner}" + (", actor prior)" if prior == "actor" else ")")
+                label = _mpc_label(name, planner, prior, mpc_cfg)
                 high_v = bounds[1][0] if bounds else model.action_convention.high[0]
                 rewards = [GoalViewReward(**OmegaConf.to_container(cfg.score)),
                            ForwardSpeedReward(speed_weight, scale=max(float(high_v), 1e-6))]
@@ -175,6 +175,21 @@ def format_table(report: dict) -> list[str]:
              f"{cfg['mpc']['horizon']}, {cfg['mpc']['candidates']} candidates, top {cfg['mpc']['top_k']}, "
              f"{cfg['mpc']['optim_steps']} iterations. Rates with 95% Wilson intervals.", "", *SUMMARY_HEADER]
     return lines + [summary_row(label, s) for label, s in report["controllers"].items()]
+
+
+# The planner settings a row's label names when they depart from configs/control.yaml's: two rows of one
+# model and planner at different compute get different labels, so their episodes can be paired.
+_LABELLED_MPC_KEYS = ("context", "horizon", "candidates", "top_k", "optim_steps", "temperature", "warm_start")
+
+
+def _mpc_label(name: str, planner: str, prior: str, mpc_cfg: dict) -> str:
+    """`MPC acvg (cem, actor prior, optim_steps=1)`: the model, the planner, the prior, and what departs."""
+    defaults = OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "control.yaml").mpc
+    parts = [planner] + (["actor prior"] if prior == "actor" else [])
+    parts += [f"{k}={mpc_cfg[k]}" for k in _LABELLED_MPC_KEYS
+              if k in mpc_cfg and k in defaults and mpc_cfg[k] != defaults[k]
+              and not (k == "temperature" and planner != "mppi")]
+    return f"MPC {name} ({', '.join(parts)})"
 
 
 def _record_label(cfg: DictConfig, controllers: dict) -> str | None:

@@ -126,10 +126,12 @@ def test_control_recipe_writes_the_table(tmp_path):
         cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads((out / "control.json").read_text())
-    assert list(report["controllers"]) == ["MPC acvg (cem)", "MPC acvg (mppi)", "MPC copy_last (cem)",
-                                           "MPC copy_last (mppi)", "random", "scripted"]
+    small = "context=3, horizon=2, candidates=4, top_k=2, optim_steps=1"  # the settings departing from control.yaml's
+    assert list(report["controllers"]) == [f"MPC acvg (cem, {small})", f"MPC acvg (mppi, {small})",
+                                           f"MPC copy_last (cem, {small})", f"MPC copy_last (mppi, {small})",
+                                           "random", "scripted"]
     assert report["seeds"] == control_seeds(1000, 2)
-    assert (out / "control.rrd").stat().st_size > 0 and "| MPC acvg (cem) |" in (out / "control.md").read_text()
+    assert (out / "control.rrd").stat().st_size > 0 and f"| MPC acvg (cem, {small}) |" in (out / "control.md").read_text()
     rows = (out / "episodes.csv").read_text().splitlines()
     assert len(rows) == 1 + 6 * 2
 
@@ -139,6 +141,19 @@ def _control_recipe():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def test_mpc_labels_name_the_planner_settings_that_depart_from_the_defaults():
+    label = _control_recipe()._mpc_label
+    defaults = {"context": 5, "horizon": 3, "candidates": 8, "top_k": 3, "optim_steps": 2, "temperature": 10.0,
+                "warm_start": "window"}
+    assert label("acvg", "cem", "none", defaults) == "MPC acvg (cem)"
+    assert label("acvg", "cem", "actor", defaults) == "MPC acvg (cem, actor prior)"
+    half = {**defaults, "optim_steps": 1}
+    assert label("acvg", "cem", "actor", half) == "MPC acvg (cem, actor prior, optim_steps=1)"
+    hot = {**defaults, "temperature": 1.0, "warm_start": "carry"}
+    assert label("acvg", "cem", "none", hot) == "MPC acvg (cem, warm_start=carry)"  # CEM has no temperature
+    assert label("acvg", "mppi", "none", hot) == "MPC acvg (mppi, temperature=1.0, warm_start=carry)"
 
 
 def _outcomes(out: Path) -> list[tuple]:
