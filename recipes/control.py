@@ -180,11 +180,12 @@ def format_table(report: dict) -> list[str]:
 # The planner settings a row's label names when they depart from configs/control.yaml's: two rows of one
 # model and planner at different compute get different labels, so their episodes can be paired.
 _LABELLED_MPC_KEYS = ("context", "horizon", "candidates", "top_k", "optim_steps", "temperature", "warm_start")
+_DEFAULT_MPC = OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "control.yaml").mpc
 
 
 def _mpc_label(name: str, planner: str, prior: str, mpc_cfg: dict) -> str:
     """`MPC acvg (cem, actor prior, optim_steps=1)`: the model, the planner, the prior, and what departs."""
-    defaults = OmegaConf.load(Path(__file__).resolve().parents[1] / "configs" / "control.yaml").mpc
+    defaults = _DEFAULT_MPC
     parts = [planner] + (["actor prior"] if prior == "actor" else [])
     parts += [f"{k}={mpc_cfg[k]}" for k in _LABELLED_MPC_KEYS
               if k in mpc_cfg and k in defaults and mpc_cfg[k] != defaults[k]
