@@ -7,8 +7,9 @@ One decision of `acvg_rl.control.MPCPolicy` (warm the model up on the last K rea
 or MPPI planner inside the `ImaginationEnv`, with its default goal-view and forward-speed rewards), with the
 planner settings of `configs/control.yaml`'s `mpc` section (K, horizon, candidates, top k, optimisation
 steps, temperature) and the cpu-preset ACVG of `bench_imagination.py` (64x64). The baseline encodes every
-candidate's first imagined step apart (`Generator.encode_shared_rows = False`, a copy of the model); the
-others encode the step the candidates share once (the default). Policies with `autocast_dtype=None` (the
+candidate's first imagined step apart (`Generator.encode_shared_rows = False`, a copy of the model) and runs the
+actor at every imagined step ("actor run": the plan never reads it); the others encode the step the candidates
+share once (the default) and, without the actor prior, plan with the generator alone (`MPCPolicy`'s default). Policies with `autocast_dtype=None` (the
 control recipe's `precision=fp32`) and torch.bfloat16 (`precision=bf16`; `auto` picks it on CPUs with
 AVX512-BF16 or AMX), timed in turns, decision by decision, each carrying its own K-frame history; medians after
 warm-up, spread 10th-90th percentile. "carried warm-up" steps the last decision's state once instead of warming
@@ -28,6 +29,7 @@ import copy
 import sys
 import time
 from pathlib import Path
+from unittest import mock
 
 import torch
 from omegaconf import OmegaConf
@@ -37,6 +39,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 from acvg_rl.control import MPCPolicy  # noqa: E402
+from acvg_rl.control import mpc as mpc_module  # noqa: E402
 from acvg_rl.training.setup import cpu_has_fast_bf16  # noqa: E402
 from bench_imagination import make_model  # noqa: E402
 from machine import command_line, machine_info  # noqa: E402
@@ -46,8 +49,11 @@ from timing import percentiles_ms  # noqa: E402
 CONTROL = OmegaConf.load(HERE.parent / "configs" / "control.yaml")
 #: the keys of configs/control.yaml's `mpc` section that set the planner's search
 PLANNER_KEYS = ("context", "horizon", "candidates", "top_k", "optim_steps", "temperature")
-#: the variant the others are compared with: fp32, every candidate's first imagined step encoded apart
-BASELINE = "fp32, every candidate encoded"
+#: the variant the others are compared with: fp32, every candidate's first imagined step encoded apart, and the
+#: actor run at every imagined step though no plan reads it
+BASELINE = "fp32, every candidate encoded, actor run"
+#: the variants that plan with the actor run at every imagined step (the planner's model before it left it out)
+WITH_ACTOR = (BASELINE, "fp32, actor run")
 
 
 def observations(n: int, size: int = 64) -> list[TensorDict]:
@@ -93,7 +99,8 @@ def main(argv: list[str] | None = None) -> dict:
     half = {**mpc, "optim_steps": max(1, mpc["optim_steps"] // 2)}  # half the imagined steps per decision
     carry = {**mpc, "warm_start": "carry"}
     nchw = make_model(False)  # load_world_model(..., channels_last=False): NCHW weights
-    variants = {BASELINE: (every_row, None, "none", mpc), "fp32": (wm, None, "none", mpc),
+    variants = {BASELINE: (every_row, None, "none", mpc), "fp32, actor run": (wm, None, "none", mpc),
+                "fp32": (wm, None, "none", mpc),
                 "fp32, NCHW weights": (nchw, None, "none", mpc),
                 "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}
     if args.compile:  # a lever measured, not an option of the product: the generator's step through inductor
@@ -107,8 +114,11 @@ def main(argv: list[str] | None = None) -> dict:
         variants.update({"bf16": (wm, torch.bfloat16, "none", mpc),
                          "bf16, carried warm-up": (wm, torch.bfloat16, "none", carry),
                          "bf16, actor prior, half": (wm, torch.bfloat16, "actor", half)})
-    policies = {name: MPCPolicy(model, args.planner, autocast_dtype=dtype, prior=prior, **settings)
-                for name, (model, dtype, prior, settings) in variants.items()}
+    policies = {}
+    for name, (model, dtype, prior, settings) in variants.items():
+        with mock.patch.object(mpc_module, "planning_model", (lambda m, p: m) if name in WITH_ACTOR else
+                               mpc_module.planning_model):
+            policies[name] = MPCPolicy(model, args.planner, autocast_dtype=dtype, prior=prior, **settings)
     history = {name: policy.history_spec().zero() for name, policy in policies.items()}  # an episode's start
     times: dict[str, list[float]] = {name: [] for name in policies}
     for i, obs in enumerate(observations(args.warmup + args.decisions)):

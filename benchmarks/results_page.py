@@ -104,8 +104,10 @@ def planning(r: dict) -> list[str]:
                 if any("compiled" in name for name in rows) else "")
     nchw = ("; \"NCHW weights\": the model's weights NCHW (the control recipe's `channels_last=false`), every other "
             "variant's channels_last" if any("NCHW" in name for name in rows) else "")
+    actor = (" and the actor run at every imagined step though no plan reads it (\"actor run\"; the other variants "
+             "without the actor prior plan with the generator alone)" if "actor run" in baseline else "")
     lines = [f"Baseline: \"{baseline}\": fp32 imagination (`precision=fp32`, configs/control.yaml's default) "
-             f"with every candidate's first imagined step encoded apart (before the candidates shared it), "
+             f"with every candidate's first imagined step encoded apart (before the candidates shared it){actor}, "
              f"interleaved with the other variants over the same observations. One decision of the control recipe's "
              f"MPC ({r['planner']}, K={mpc['context']}, horizon {mpc['horizon']}, {mpc['candidates']} candidates, "
              f"{mpc['optim_steps']} optimisation steps; \"carried warm-up\": the last decision's state stepped once "

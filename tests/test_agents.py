@@ -186,7 +186,7 @@ def test_mpc_carried_warm_up_is_the_last_decisions_state_stepped_by_the_action_t
     first = window._state(out["mpc", "frames"][0], out["mpc", "actions"][0], out["frame"][0], out["goal"][0])
     torch.testing.assert_close(carried[0]["generator"].to_tensordict(), first["generator"].to_tensordict())
     for t in (1, 2):
-        stepped = model.step_module().transition(carried[t - 1].to_tensordict(), out["action"][t - 1])
+        stepped = mpc.model.step_module().transition(carried[t - 1].to_tensordict(), out["action"][t - 1])
         torch.testing.assert_close(carried[t]["generator"].to_tensordict(), stepped["generator"].to_tensordict())
         torch.testing.assert_close(carried[t]["frame"], out["frame"][t])
     # a new episode in the batch starts from its own window warm-up, not the last episode's state

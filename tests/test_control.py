@@ -64,6 +64,37 @@ def test_mpc_loop_runs_end_to_end_on_the_real_env(planner):
     assert s["episodes"] == 2 and 0 <= s["success_rate"] <= 1 and s["latency_ms_mean"] > 0
 
 
+@pytest.mark.parametrize("planner", ["cem", "mppi"])
+def test_plain_mpc_plans_without_the_actor_as_it_would_with_it(planner, monkeypatch):
+    """Without a prior the planner gives every imagined action: the actor is not run, and the plan is the one
+    the full model's imagination gives (the generator's state does not depend on the actor)."""
+    import acvg_rl.control.mpc as mpc
+
+    model = _debug_model()
+    calls = []
+    model.actor.register_forward_hook(lambda *args: calls.append(1))
+
+    def decide(policy):
+        env = make_model_env(make_goal_env(32, max_steps=4), model)
+        env.append_transform(policy.primer())
+        td = env.reset(seed=control_seeds(0, 1)[0])
+        td = env.step(policy(td))  # a second decision plans from one real step of history
+        torch.manual_seed(1)
+        return policy(env.step_mdp(td))["action"]
+
+    kwargs = dict(context=3, horizon=2, candidates=4, top_k=2, optim_steps=2)
+    plain = mpc.MPCPolicy(model, planner, **kwargs)
+    assert not plain.model.has_actor and plain.model.generator is model.generator
+    action = decide(plain)
+    assert calls == []
+    monkeypatch.setattr(mpc, "planning_model", lambda world_model, prior: world_model)
+    with_actor = mpc.MPCPolicy(model, planner, **kwargs)
+    assert with_actor.model.has_actor
+    torch.testing.assert_close(decide(with_actor), action, rtol=0, atol=1e-6)
+    assert calls  # the reference did run the actor
+    assert mpc.MPCPolicy(model, planner, prior="actor", **kwargs).model is model  # a prior reads it
+
+
 def test_mpc_in_bf16_plans_in_a_bf16_imagination_and_acts_in_range():
     model = _debug_model()
     policy = MPCPolicy(model, "cem", context=3, horizon=2, candidates=4, top_k=2, optim_steps=1,

@@ -75,10 +75,10 @@ class MPCPolicy(TensorDictModuleBase):
                              f"got {context}")
         if not 1 <= int(top_k) <= int(candidates):
             raise ValueError(f"need 1 <= top_k <= candidates, got top_k={top_k}, candidates={candidates}")
-        self.model, self.k, self.device = world_model, int(context), torch.device(device)
+        self.model, self.k, self.device = planning_model(world_model, prior), int(context), torch.device(device)
         if rewards is None:
             rewards = [GoalViewReward(), ForwardSpeedReward()]
-        self.imagination = ImaginationEnv(world_model, batch_size=[], action_bounds=action_bounds,
+        self.imagination = ImaginationEnv(self.model, batch_size=[], action_bounds=action_bounds,
                                           reward=list(rewards), device=self.device, autocast_dtype=autocast_dtype)
         self.planner = make_planner(planner, self.imagination, horizon, candidates, top_k, optim_steps,
                                     temperature, prior=prior)
@@ -185,3 +185,13 @@ class MPCPolicy(TensorDictModuleBase):
         state.set("frame", stacked[..., -1, :, :, :])
         state.set("flow", flows[..., -1, :, :, :])
         return state.exclude("context")
+
+
+def planning_model(world_model: ACVGWorldModel, prior: str) -> ACVGWorldModel:
+    """The model a planner imagines with: without a prior, the generator alone (the planner gives every action,
+    so the actor's predictions would be computed at each imagined step and never read); the same weights."""
+    if prior != "none" or not world_model.has_actor:
+        return world_model
+    generator_only = ACVGWorldModel(world_model.generator)
+    generator_only.action_convention = world_model.action_convention
+    return generator_only.train(world_model.training)
