@@ -18,7 +18,8 @@ steps (half the imagined frames: the compute at which the prior is compared in d
 "fp32" with the model's weights NCHW instead of channels_last (`load_world_model(..., channels_last=False)`, the
 control recipe's `channels_last=false`); with --compile,
 "compiled step" runs the carried warm-up with the generator's step compiled by torch.compile (inductor, frozen
-weights; compiled during the warm-up decisions, not timed). The bf16
+weights: `MPCPolicy(compile=True)`, the control recipe's `mpc.compile=true`; compiled during the warm-up decisions,
+not timed). The bf16
 variants run only where the CPU computes bf16 natively (AVX512-BF16 or AMX). `--write` saves results_planning.json and regenerates benchmarks/results.md.
 """
 
@@ -103,20 +104,15 @@ def main(argv: list[str] | None = None) -> dict:
                 "fp32": (wm, None, "none", mpc),
                 "fp32, NCHW weights": (nchw, None, "none", mpc),
                 "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}
-    if args.compile:  # a lever measured, not an option of the product: the generator's step through inductor
-        import torch._inductor.config as inductor_config
-
-        inductor_config.freezing = True  # weights as constants: oneDNN's prepacked convolutions
-        compiled = copy.deepcopy(wm)
-        compiled.generator._step = torch.compile(compiled.generator._step, dynamic=False)
-        variants["fp32, carried warm-up, compiled step"] = (compiled, None, "none", carry)
+    if args.compile:  # the control recipe's mpc.compile=true: the generator's step through inductor, frozen weights
+        variants["fp32, carried warm-up, compiled step"] = (wm, None, "none", {**carry, "compile": True})
     if cpu_has_fast_bf16():  # emulated elsewhere, many times slower: not a variant anyone would run
         variants.update({"bf16": (wm, torch.bfloat16, "none", mpc),
                          "bf16, carried warm-up": (wm, torch.bfloat16, "none", carry),
                          "bf16, actor prior, half": (wm, torch.bfloat16, "actor", half)})
     policies = {}
     for name, (model, dtype, prior, settings) in variants.items():
-        with mock.patch.object(mpc_module, "planning_model", (lambda m, p: m) if name in WITH_ACTOR else
+        with mock.patch.object(mpc_module, "planning_model", (lambda m, p, c=False: m) if name in WITH_ACTOR else
                                mpc_module.planning_model):
             policies[name] = MPCPolicy(model, args.planner, autocast_dtype=dtype, prior=prior, **settings)
     history = {name: policy.history_spec().zero() for name, policy in policies.items()}  # an episode's start

@@ -100,7 +100,8 @@ def planning(r: dict) -> list[str]:
     mpc, rows = r["mpc"], r["rows"]
     baseline = r["baseline"]
     base = rows[baseline]["median_ms"]
-    compiled = ("; \"compiled step\": the generator's step through torch.compile, inductor, frozen weights"
+    compiled = ("; \"compiled step\": the generator's step through torch.compile, inductor, frozen weights "
+                "(`mpc.compile=true`)"
                 if any("compiled" in name for name in rows) else "")
     nchw = ("; \"NCHW weights\": the model's weights NCHW (the control recipe's `channels_last=false`), every other "
             "variant's channels_last" if any("NCHW" in name for name in rows) else "")

@@ -87,12 +87,29 @@ def test_plain_mpc_plans_without_the_actor_as_it_would_with_it(planner, monkeypa
     assert not plain.model.has_actor and plain.model.generator is model.generator
     action = decide(plain)
     assert calls == []
-    monkeypatch.setattr(mpc, "planning_model", lambda world_model, prior: world_model)
+    monkeypatch.setattr(mpc, "planning_model", lambda world_model, prior, compile=False: world_model)
     with_actor = mpc.MPCPolicy(model, planner, **kwargs)
     assert with_actor.model.has_actor
     torch.testing.assert_close(decide(with_actor), action, rtol=0, atol=1e-6)
     assert calls  # the reference did run the actor
     assert mpc.MPCPolicy(model, planner, prior="actor", **kwargs).model is model  # a prior reads it
+
+
+def test_compiled_mpc_chooses_the_eager_actions_and_leaves_the_model_as_it_was():
+    model = _debug_model()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    step = model.generator._step
+    kwargs = dict(context=3, horizon=2, candidates=4, top_k=2, optim_steps=1, warm_start="carry")
+    chosen = {}
+    for compile in (False, True):
+        policy = MPCPolicy(model, "cem", compile=compile, **kwargs)
+        env = make_model_env(make_goal_env(32, max_steps=3), model)
+        env.append_transform(policy.primer())
+        torch.manual_seed(0)
+        chosen[compile] = env.rollout(3, policy, tensordict=env.reset(seed=control_seeds(0, 1)[0]))["action"]
+    torch.testing.assert_close(chosen[True], chosen[False], rtol=0, atol=1e-5)
+    assert model.generator._step == step  # the compiled step is the policy's copy's, not the given model's
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in before.items())
 
 
 def test_mpc_in_bf16_plans_in_a_bf16_imagination_and_acts_in_range():

@@ -96,6 +96,7 @@ def _check_mpc(c: dict) -> None:
     optional_rules: dict[str, Rule] = {  # keys of the planner set-up; each checked when the config has it
         "temperature": number(0, strict=True, high=MAX_TEMPERATURE),
         "warm_start": one_of(*WARM_STARTS),
+        "compile": BOOL,
         "speed_weight": FINITE,
         "priors": subset_of(PRIORS),
         "action_bounds": optional(list_of(list_of(FINITE, min_len=2, max_len=2), min_len=2, max_len=2)),

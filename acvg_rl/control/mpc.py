@@ -5,6 +5,7 @@ auto-resets work as with any policy."""
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import torch
@@ -58,6 +59,8 @@ class MPCPolicy(TensorDictModuleBase):
         action_bounds: (low, high) the planner searches, normalized; default the model's training range.
         autocast_dtype: run the imagined steps under autocast (e.g. torch.bfloat16).
         warm_start: "window" (warm up over the last K frames at every decision) or "carry" (above).
+        compile: imagine with the generator's step compiled by torch.compile (`CompiledStep`; about 20 s of
+            compiling at the first decisions; the choices equal the eager ones to float rounding).
     """
 
     def __init__(self, world_model: ACVGWorldModel, planner: str = "cem", *, context: int = 5, horizon: int = 3,
@@ -65,7 +68,7 @@ class MPCPolicy(TensorDictModuleBase):
                  rewards: Sequence[TensorDictModuleBase] | None = None, prior: str = "none",
                  action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
                  device: torch.device | str = "cpu", autocast_dtype: torch.dtype | None = None,
-                 warm_start: str = "window") -> None:
+                 warm_start: str = "window", compile: bool = False) -> None:
         super().__init__()
         if warm_start not in WARM_STARTS:
             raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
@@ -75,7 +78,7 @@ class MPCPolicy(TensorDictModuleBase):
                              f"got {context}")
         if not 1 <= int(top_k) <= int(candidates):
             raise ValueError(f"need 1 <= top_k <= candidates, got top_k={top_k}, candidates={candidates}")
-        self.model, self.k, self.device = planning_model(world_model, prior), int(context), torch.device(device)
+        self.model, self.k, self.device = planning_model(world_model, prior, compile), int(context), torch.device(device)
         if rewards is None:
             rewards = [GoalViewReward(), ForwardSpeedReward()]
         self.imagination = ImaginationEnv(self.model, batch_size=[], action_bounds=action_bounds,
@@ -187,11 +190,32 @@ class MPCPolicy(TensorDictModuleBase):
         return state.exclude("context")
 
 
-def planning_model(world_model: ACVGWorldModel, prior: str) -> ACVGWorldModel:
+def planning_model(world_model: ACVGWorldModel, prior: str, compile: bool = False) -> ACVGWorldModel:
     """The model a planner imagines with: without a prior, the generator alone (the planner gives every action,
-    so the actor's predictions would be computed at each imagined step and never read); the same weights."""
-    if prior != "none" or not world_model.has_actor:
+    so the actor's predictions would be computed at each imagined step and never read); the same weights.
+    compile: a copy whose generator steps through torch.compile (`CompiledStep`); the given model is unchanged."""
+    if not compile and (prior != "none" or not world_model.has_actor):
         return world_model
-    generator_only = ACVGWorldModel(world_model.generator)
-    generator_only.action_convention = world_model.action_convention
-    return generator_only.train(world_model.training)
+    generator = world_model.generator
+    if compile:
+        generator = copy.deepcopy(generator)
+        generator._step = CompiledStep(generator._step)
+    planning = ACVGWorldModel(generator, world_model.actor if prior != "none" else None)
+    planning.action_convention = world_model.action_convention
+    return planning.train(world_model.training)
+
+
+class CompiledStep:
+    """A generator's one-step function through torch.compile (inductor), its weights frozen as constants
+    (oneDNN's prepacked convolutions): compiled at the first calls of each batch size, then faster on a CPU
+    (benchmarks/results.md, "Planning"). Frozen weights suit inference only: MPC plans without a graph."""
+
+    def __init__(self, step) -> None:
+        import torch._inductor.config as inductor_config  # imported only where compiling is asked for
+
+        self.config = inductor_config
+        self.compiled = torch.compile(step, dynamic=False)
+
+    def __call__(self, *args):
+        with self.config.patch(freezing=True):
+            return self.compiled(*args)
