@@ -106,6 +106,7 @@ def main(argv: list[str] | None = None) -> dict:
                 "fp32, carried warm-up": (wm, None, "none", carry), "fp32, actor prior, half": (wm, None, "actor", half)}
     if args.compile:  # the control recipe's mpc.compile=true: the generator's step through inductor, frozen weights
         variants["fp32, carried warm-up, compiled step"] = (wm, None, "none", {**carry, "compile": True})
+        variants["fp32, actor prior, carried warm-up, compiled step"] = (wm, None, "actor", {**carry, "compile": True})
     if cpu_has_fast_bf16():  # emulated elsewhere, many times slower: not a variant anyone would run
         variants.update({"bf16": (wm, torch.bfloat16, "none", mpc),
                          "bf16, carried warm-up": (wm, torch.bfloat16, "none", carry),
