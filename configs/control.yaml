@@ -33,7 +33,7 @@ mpc:
   optim_steps: 2
   temperature: 10.0   # mppi only: weights exp(temperature * return)
   warm_start: window  # window: warm up over the last K frames every step | carry: step the last decision's state once
-  compile: false      # true: the generator's step through torch.compile (inductor; ~20 s at the first decisions, then faster)
+  compile: false      # true: the generator's step through torch.compile (inductor, frozen weights): compiles at the first decisions, then decides faster
   speed_weight: 0.5   # reward + speed_weight * v / v_max per imagined step (the planned action; v_max: the range's)
   priors: [none]      # none | actor (plans as corrections to the model's actor: ActorPrior); every MPC row runs with each
   action_bounds: null # [[low_v, low_w], [high_v, high_w]] normalized, the range the planner searches; null: the model's training range

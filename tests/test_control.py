@@ -260,6 +260,7 @@ def test_control_recipe_resumes_a_stopped_run_to_the_uninterrupted_runs_episodes
     ("mpc.top_k=9", "mpc.top_k=9: expected at most mpc.candidates=8"),
     ("precision=fp16", "precision=fp16: expected fp32, auto or bf16"),
     ("channels_last=2", "channels_last=2: expected true or false"),
+    ("mpc.compile=2", "mpc.compile=2: expected true or false"),
     ("runs=[/nonexistent/run]", "/nonexistent/run: no model.pt"),
 ])
 def test_control_recipe_bad_config_is_one_line(override, message, tmp_path):

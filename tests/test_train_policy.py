@@ -199,3 +199,22 @@ def test_the_command_line_refuses_in_one_line_and_never_writes_into_a_folder_it_
         assert len(lines) == 1 and lines[0].startswith("error: config out=") and "Traceback" not in proc.stderr
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt"]
     assert not (world_model_run / "policy.pt").exists() and not (world_model_run / "training").exists()
+
+
+def test_the_imagined_rewards_page_scores_each_driver_from_the_same_contexts(policy_run, world_model_run):
+    """docs/control.md's table of what the imagination rewards, on the debug run and the tiny policy."""
+    spec = importlib.util.spec_from_file_location("imagined_rewards", ROOT / "docs" / "experiments" / "imagined_rewards.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    rows = {r["driver"]: r for r in script.imagined_rewards(str(world_model_run), [str(policy_run[0])], contexts=4,
+                                                              horizon=3)}
+    assert list(rows)[-1] == f"policy {policy_run[0]}" and len(rows) == 6
+    convention = acvg_rl.load_world_model(world_model_run).action_convention
+    low, high = convention.low[0], convention.high[0]
+    assert abs(rows["stopped"]["speed"] - low) < 1e-5  # the slowest of the training range
+    assert abs(rows["straight, full speed"]["speed"] - high) < 1e-5
+    assert abs(rows["straight, half speed"]["speed"] - high / 2) < 1e-5
+    # the same contexts and the same clearance term: the speed bonus (0.5 v / v_max) is all that parts two drivers
+    # whose clearance matches at the first imagined step (both start from the same real frame)
+    assert all(len(r["clearance"]) == 3 for r in rows.values())
+    assert abs(rows["straight, full speed"]["clearance"][0] - rows["straight, half speed"]["clearance"][0]) < 0.2

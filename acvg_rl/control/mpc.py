@@ -59,8 +59,8 @@ class MPCPolicy(TensorDictModuleBase):
         action_bounds: (low, high) the planner searches, normalized; default the model's training range.
         autocast_dtype: run the imagined steps under autocast (e.g. torch.bfloat16).
         warm_start: "window" (warm up over the last K frames at every decision) or "carry" (above).
-        compile: imagine with the generator's step compiled by torch.compile (`CompiledStep`; about 20 s of
-            compiling at the first decisions; the choices equal the eager ones to float rounding).
+        compile: imagine with the generator's step compiled by torch.compile (`CompiledStep`: it compiles at the
+            first decisions; the choices equal the eager ones to float rounding).
     """
 
     def __init__(self, world_model: ACVGWorldModel, planner: str = "cem", *, context: int = 5, horizon: int = 3,

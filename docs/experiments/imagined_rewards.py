@@ -3,7 +3,7 @@ trained policies, from the same real contexts of the world model's training data
 
     python docs/experiments/imagined_rewards.py RUN_DIR [POLICY_DIR ...] [--contexts 64] [--horizon 30]
 
-Rows: stopped, straight at half and full speed, full speed turning left, the actor's closed loop, and each
+Rows: stopped (the training range's lowest speed), straight at half and full speed, full speed turning left, the actor's closed loop, and each
 policy.pt (recipes/train_policy.py's). Columns: the mean reward per step over the first 10 steps (train_policy's
 default horizon) with the reward of configs/policy.yaml (GoalViewReward + 0.5 x ForwardSpeedReward), then the
 clearance term alone at steps 1, 5, 10, 20 and 30, and the mean forward speed (normalized).
@@ -36,6 +36,38 @@ class ConstantAction(torch.nn.Module):
         return self.action.expand(*frame.shape[:-3], -1)
 
 
+CONTEXT, GOAL_OFFSET = 5, (10, 45)
+
+
+def imagined_rewards(run: str, policies: list[str], contexts: int = 64, horizon: int = 30, seed: int = 0) -> list[dict]:
+    """One row per driver: its name, the mean planning reward per step over 10 steps, the mean clearance term at
+    each step of `horizon`, and its mean normalized forward speed, all from the same `contexts` real contexts."""
+    torch.manual_seed(seed)
+    model = acvg_rl.load_world_model(run)
+    buffer = make_replay_buffer(acvg_rl.run_dataset(run), "train", batch_size=contexts,
+                                slice_len=CONTEXT + GOAL_OFFSET[1], model_inputs=False)
+    sampler = ContextSampler(buffer, context=CONTEXT, goal_offset=GOAL_OFFSET)
+    starts = sampler(contexts).rename_key_("context", "state")
+    planning = ImaginationEnv(model, context_source=sampler, reward=[GoalViewReward(), ForwardSpeedReward(0.5)])
+    clearance = ImaginationEnv(model, context_source=sampler, reward=[GoalViewReward(goal_weight=0.0)])
+    low, high = planning.action_spec.space.low, planning.action_spec.space.high
+    drivers = {name: TensorDictModule(ConstantAction(torch.tensor(a)), ["frame"], ["action"]) for name, a in (
+        ("stopped", [float(low[0]), 0.0]), ("straight, half speed", [float(high[0]) / 2, 0.0]),
+        ("straight, full speed", [float(high[0]), 0.0]), ("full speed, turning left", [float(high[0]), float(high[1])]))}
+    drivers["the actor's closed loop"] = imagined_actor_policy(model)
+    for path in policies:
+        drivers[f"policy {path}"] = load_policy(path).policy
+    rows = []
+    with torch.no_grad():
+        for name, driver in drivers.items():
+            short = planning.rollout(10, driver, tensordict=planning.reset(starts.clone()), auto_reset=False)
+            long = clearance.rollout(horizon, driver, tensordict=clearance.reset(starts.clone()), auto_reset=False)
+            rows.append({"driver": name, "reward": short.get(("next", "reward")).mean().item(),
+                         "clearance": long.get(("next", "reward")).mean(0).reshape(-1).tolist(),
+                         "speed": long.get("action")[..., 0].mean().item()})
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run")
@@ -45,33 +77,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
     torch.set_num_threads(1)
-    torch.manual_seed(args.seed)
-    model = acvg_rl.load_world_model(args.run)
-    buffer = make_replay_buffer(acvg_rl.run_dataset(args.run), "train", batch_size=args.contexts, slice_len=50,
-                                model_inputs=False)
-    contexts = ContextSampler(buffer, context=5, goal_offset=(10, 45))
-    starts = contexts(args.contexts).rename_key_("context", "state")
-    planning = ImaginationEnv(model, context_source=contexts, reward=[GoalViewReward(), ForwardSpeedReward(0.5)])
-    clearance = ImaginationEnv(model, context_source=contexts, reward=[GoalViewReward(goal_weight=0.0)])
-    low, high = planning.action_spec.space.low, planning.action_spec.space.high
-    drivers = {name: TensorDictModule(ConstantAction(torch.tensor(a)), ["frame"], ["action"]) for name, a in (
-        ("stopped", [float(low[0]), 0.0]), ("straight, half speed", [float(high[0]) / 2, 0.0]),
-        ("straight, full speed", [float(high[0]), 0.0]), ("full speed, turning left", [float(high[0]), float(high[1])]))}
-    drivers["the actor's closed loop"] = imagined_actor_policy(model)
-    for path in args.policies:
-        drivers[f"policy {path}"] = load_policy(path).policy
+    rows = imagined_rewards(args.run, args.policies, args.contexts, args.horizon, args.seed)
+    steps = [t for t in CLEARANCE_STEPS if t <= args.horizon]
     print(f"{args.contexts} real contexts of {args.run}'s train split, horizon {args.horizon}\n")
-    print("| driver | reward / step (steps 1-10) | clearance at steps " + ", ".join(map(str, CLEARANCE_STEPS))
+    print("| driver | reward / step (steps 1-10) | clearance at steps " + ", ".join(map(str, steps))
           + " | forward speed (normalized, mean) |")
     print("|---|---:|---|---:|")
-    with torch.no_grad():
-        for name, driver in drivers.items():
-            short = planning.rollout(10, driver, tensordict=planning.reset(starts.clone()), auto_reset=False)
-            long = clearance.rollout(args.horizon, driver, tensordict=clearance.reset(starts.clone()), auto_reset=False)
-            per_step = long.get(("next", "reward")).mean(0).reshape(-1)
-            shown = ", ".join(f"{per_step[t - 1].item():.3f}" for t in CLEARANCE_STEPS if t <= args.horizon)
-            speed = long.get("action")[..., 0].mean().item()
-            print(f"| {name} | {short.get(('next', 'reward')).mean().item():.3f} | {shown} | {speed:.2f} |")
+    for r in rows:
+        shown = ", ".join(f"{r['clearance'][t - 1]:.3f}" for t in steps)
+        print(f"| {r['driver']} | {r['reward']:.3f} | {shown} | {r['speed']:.2f} |")
 
 
 if __name__ == "__main__":
