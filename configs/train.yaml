@@ -48,6 +48,8 @@ loss:
   input_action_noise: 0.0  # std of N(0, s) on the normalized actions the model reads (context, given), targets clean:
                            # trains for noisy odometry (the paper's sigma = 0.2 ablation is on the inputs only)
   input_action_noise_share: 1.0  # the share of windows (drawn per window) whose actions get that noise
+  input_action_noise_on: model   # model: everything reads the noisy actions | generator: the generator only,
+                                 # the actor reads them clean (it learns as without the noise)
   separate_gradients: false  # dual phase: true (official) = frame losses train the generator, the action loss the actor
   actor_through_generator: false # actor phase: false (official) = the frozen generator runs without a graph and the
                                  # action loss trains the actor through its own recurrence only; true = also back

@@ -73,6 +73,7 @@ def test_the_shipped_configs_pass(overrides):
     ("data.clip_length=0", "data.clip_length"), ("data.clip_gap=-20", "data.clip_gap"),
     ("data.num_train_frames=0", "data.num_train_frames"), ("data.action_noise=-1", "data.action_noise"),
     ("loss.adversarial_weight=-1", "loss.adversarial_weight"), ("resume=maybe", "resume"),
+    ("loss.input_action_noise_on=actor", "loss.input_action_noise_on"),
     ("+model.kwargs.widthz=[8]", "model.kwargs.widthz"), ("model.kwargs.widths=[0,8,8]", "model.kwargs.widths"),
 ])
 def test_a_bad_value_names_key_value_and_what_is_allowed(override, key):

@@ -256,3 +256,36 @@ def test_input_action_noise_share_draws_the_noisy_windows():
     assert 0.15 < noisy.float().mean() < 0.35
     with pytest.raises(ValueError, match="share"):
         ACVGObjective(Recorder(), PHASES["dual"], 3, input_action_noise_share=1.5)
+
+
+def test_input_action_noise_on_the_generator_gives_the_actor_the_clean_actions():
+    from acvg_rl.method.objective import ACVGObjective
+    from acvg_rl.method.phases import PHASES
+    from tensordict import TensorDict
+
+    seen = []
+
+    class Recorder(torch.nn.Module):
+        has_actor = True
+
+        def forward(self, context, horizon, action_mode, future_actions=None, teacher_mask=None, isolate_actor=False,
+                    actor_actions=None):
+            seen.append((context.get("action").clone(), future_actions.clone(), actor_actions))
+            b = context.batch_size[0]
+            return TensorDict({"frame": torch.zeros(b, horizon, 3, 8, 8), "flow": torch.zeros(b, horizon, 3, 8, 8),
+                               "action_pred": torch.zeros(b, horizon, 2)}, [b, horizon])
+
+    window = TensorDict({"frame": torch.zeros(4, 5, 3, 8, 8), "flow": torch.zeros(4, 5, 3, 8, 8),
+                         "action": torch.arange(40.0).reshape(4, 5, 2)}, [4, 5])
+    for on in ("model", "generator"):
+        ACVGObjective(Recorder(), PHASES["dual"], 3, teacher_forcing=1.0, input_action_noise=0.5,
+                      input_action_noise_on=on).predict(window)
+    (ctx_model, given_model, actor_model), (ctx_gen, given_gen, actor_gen) = seen
+    assert actor_model is None  # the actor reads what the generator reads: the noisy actions
+    assert torch.equal(actor_gen, window["action"])  # the actor's copy: the window's clean actions
+    for ctx, given in ((ctx_model, given_model), (ctx_gen, given_gen)):  # the generator's: noisy
+        assert not torch.equal(ctx, window["action"][:, :3]) and not torch.equal(given, window["action"][:, 3:])
+    ACVGObjective(Recorder(), PHASES["dual"], 3, teacher_forcing=1.0, input_action_noise_on="generator").predict(window)
+    assert seen[-1][2] is None  # no noise: nothing to keep apart
+    with pytest.raises(ValueError, match="input_action_noise_on"):
+        ACVGObjective(Recorder(), PHASES["dual"], 3, input_action_noise_on="actor")

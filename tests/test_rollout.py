@@ -214,3 +214,58 @@ def test_every_step_runs_the_step_module(models, name):
         for h in hooks:
             h.remove()
     assert not any(k.startswith("_") or "step" in k for k in wm.state_dict())  # registered once only
+
+
+def _record_actor_actions(actor) -> list:
+    """The action the actor's LSTMCell reads at each warm-up and predicted step, in order."""
+    seen = []
+    observe = actor.observe
+    actor.observe = lambda action, state: (seen.append(action.clone()), observe(action, state))[1]
+    handle = actor.register_forward_pre_hook(lambda module, args: seen.append(args[0].clone()))
+    return seen, handle
+
+
+@pytest.mark.parametrize("mode", ["given", "closed_loop", "fixed"])
+def test_actor_actions_are_what_the_actor_reads_and_only_it(mode):
+    """A clean copy of the recorded actions for the actor: the generator's frames are those of the perturbed
+    actions, the actor reads the copy wherever the generator reads a recorded action, its own predictions else."""
+    torch.manual_seed(0)
+    acvg = model("acvg")
+    ctx, future = make_context(), torch.randn(2, T, 2)
+    noisy_ctx = ctx.clone()
+    noisy_ctx.set("action", ctx["action"] + 0.5 * torch.randn_like(ctx["action"]))
+    noisy_future = future + 0.5 * torch.randn_like(future)
+    clean = torch.cat([ctx["action"], future], 1)
+    mask = torch.tensor([[True, False, True, False], [False, True, True, False]]) if mode != "given" else None
+    kwargs = {"future_actions": noisy_future, "teacher_mask": mask} if mode != "given" else {"future_actions": noisy_future}
+    plain = acvg.rollout(noisy_ctx, T, mode, **kwargs)
+    seen, handle = _record_actor_actions(acvg.actor)
+    try:
+        split = acvg.rollout(noisy_ctx, T, mode, actor_actions=clean, **kwargs)
+    finally:
+        handle.remove()
+        del acvg.actor.observe
+    # The generator read the same actions (in the closed loop, the actor's predictions feed it after x~_K).
+    last = 1 if mode == "closed_loop" else T
+    torch.testing.assert_close(split["frame"][:, :last], plain["frame"][:, :last])
+    if mode != "closed_loop":
+        torch.testing.assert_close(split["action"], plain["action"])
+    assert len(seen) == K + T - 1
+    for t in range(K):
+        torch.testing.assert_close(seen[t], ctx["action"][:, t])
+    for i in range(T - 1):
+        if mode == "given":
+            expected = future[:, i]
+        else:
+            own = split["action_pred"][:, i] if mode == "closed_loop" else ctx["action"][:, -1]
+            expected = torch.where(mask[:, i, None], future[:, i], own)
+        torch.testing.assert_close(seen[K + i], expected)
+    assert not torch.allclose(split["action_pred"][:, 1:], plain["action_pred"][:, 1:])
+
+
+def test_actor_actions_errors(models):
+    ctx = make_context()
+    with pytest.raises(ValueError, match="no actor"):
+        models["acvg_fa"].rollout(ctx, T, actor_actions=torch.zeros(2, K + T, 2))
+    with pytest.raises(ValueError, match=r"actor_actions must be \[2, >= 7, 2\]"):
+        models["acvg"].rollout(ctx, T, actor_actions=torch.zeros(2, K + T - 1, 2))

@@ -15,6 +15,8 @@ from acvg_rl.method.adversarial_loss import DISCRIMINATOR_KEYS, AdversarialLoss
 from acvg_rl.method.phases import Phase
 from acvg_rl.method.reconstruction_loss import ReconstructionLoss
 
+NOISE_READERS = ("model", "generator")  # who reads the training noise on the actions: everything, the generator
+
 
 class ACVGObjective(LossModule):
     """beta * (L_rec_x + L_rec_o + L_adv) + gamma * L_rec_a on a [B, K+T] window (eq. loss_ln_expand).
@@ -45,6 +47,8 @@ class ACVGObjective(LossModule):
     teacher forcing gives; in a share `input_action_noise_share` of the windows, drawn per window), while the
     action loss's targets stay clean: the actor learns to predict clean
     actions from noisy ones, the generator to rely on its frames where the actions mislead.
+    `input_action_noise_on="generator"` puts that noise on the generator's inputs only: the actor reads the
+    clean actions (ACVGWorldModel.rollout's actor_actions), so it is trained as without the noise.
     `actor_through_generator=False` (the default) isolates it in the actor phase: the frozen generator runs
     on detached inputs (no graph is kept), so the action loss reaches the actor through its own recurrence
     only, not back through the imagined frames; a step costs about the generator's forward pass (as the
@@ -73,7 +77,7 @@ class ACVGObjective(LossModule):
                  adversarial: AdversarialLoss | None = None, teacher_forcing: float = 0.0,
                  separate_gradients: bool = False, actor_through_generator: bool = False,
                  input_action_noise: float = 0.0, input_action_noise_share: float = 1.0,
-                 kl_weight: float = 1e-4) -> None:
+                 input_action_noise_on: str = "model", kl_weight: float = 1e-4) -> None:
         super().__init__()
         if not kl_weight >= 0.0:
             raise ValueError(f"kl_weight is a weight >= 0, got {kl_weight}")
@@ -84,7 +88,10 @@ class ACVGObjective(LossModule):
             raise ValueError(f"input_action_noise is a standard deviation >= 0, got {input_action_noise}")
         if not 0.0 <= input_action_noise_share <= 1.0:
             raise ValueError(f"input_action_noise_share is a probability in [0, 1], got {input_action_noise_share}")
+        if input_action_noise_on not in NOISE_READERS:
+            raise ValueError(f"input_action_noise_on must be one of {NOISE_READERS}, got {input_action_noise_on!r}")
         self.input_action_noise = float(input_action_noise)
+        self.input_action_noise_on = input_action_noise_on
         self.input_action_noise_share = float(input_action_noise_share)
         self.world_model, self.phase, self.context_length = world_model, phase, context_length
         self.teacher_forcing, self.separate_gradients = float(teacher_forcing), bool(separate_gradients)
@@ -160,10 +167,13 @@ class ACVGObjective(LossModule):
             read.set("action", context.get("action") + sigma * torch.randn_like(context.get("action")))
             if given is not None:
                 given = given + sigma * torch.randn_like(given)
+        clean_for_actor = {}
+        if read is not context and self.input_action_noise_on == "generator" and self._has_actor:
+            clean_for_actor["actor_actions"] = full.get("action")
         posterior = {"future_frames": future.get("frame")} if self._posterior else {}
         pred = self.world_model(read, horizon, action_mode=self.phase.action_mode,  # forward = rollout
                                 future_actions=given,
-                                teacher_mask=mask, isolate_actor=isolate, **posterior)
+                                teacher_mask=mask, isolate_actor=isolate, **posterior, **clean_for_actor)
         td = TensorDict({name: future.get(name) for name in names}, batch_size=window.shape[:1])
         td.set("context", context)
         td.set("pred", pred)

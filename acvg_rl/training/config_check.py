@@ -21,6 +21,7 @@ from acvg_rl.data.disk_budget import size_problem
 from acvg_rl.data.sources import FORMATS
 from acvg_rl.models.registry import (ACTOR_KWARGS, GENERATOR_KWARGS, MODEL_NAMES, PARAMETER_FREE, build_discriminator,
                                      build_networks)
+from acvg_rl.method.objective import NOISE_READERS
 from acvg_rl.method.reconstruction_loss import STEP_WEIGHTINGS
 from acvg_rl.training.trainer import LR_SCHEDULES
 
@@ -60,6 +61,7 @@ def validate_config(cfg: DictConfig) -> None:
         "loss.step_weighting": one_of(*STEP_WEIGHTINGS),
         "loss.input_action_noise": number(0, strict=False, high=10.0),
         "loss.input_action_noise_share": number(0, strict=False, high=1.0),
+        "loss.input_action_noise_on": one_of(*NOISE_READERS),
         "loss.margin_skips_generator": BOOL,
         "loss.separate_gradients": BOOL,
         "loss.actor_through_generator": BOOL,

@@ -68,7 +68,7 @@ def trainer_config(cfg: Any, phases: list[str], steps: dict[str, int], device: t
         feature_matching_weight=cfg.loss.feature_matching_weight, kl_weight=cfg.loss.kl_weight, margin=cfg.loss.margin,
         margin_skips_generator=cfg.loss.margin_skips_generator, loss_reduction=cfg.loss.reduction,
         step_weighting=cfg.loss.step_weighting, input_action_noise=cfg.loss.input_action_noise,
-        input_action_noise_share=cfg.loss.input_action_noise_share,
+        input_action_noise_share=cfg.loss.input_action_noise_share, input_action_noise_on=cfg.loss.input_action_noise_on,
         teacher_forcing=cfg.teacher_forcing, separate_gradients=cfg.loss.separate_gradients,
         actor_through_generator=cfg.loss.actor_through_generator,
         checkpoint_every=cfg.checkpoint_every, keep_checkpoints=cfg.keep_checkpoints, log_every=cfg.log_every,

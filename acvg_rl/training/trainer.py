@@ -89,6 +89,7 @@ class TrainerConfig:
     step_weighting: str = "uniform"  # uniform (paper) | inverse_error: each step by 1 / its error (log-error gradient)
     input_action_noise: float = 0.0  # std of N(0, s) on the actions the model reads; the action targets stay clean
     input_action_noise_share: float = 1.0  # the share of windows whose actions get that noise (drawn per window)
+    input_action_noise_on: str = "model"   # model: generator and actor read the noise | generator: only it does
     # probability that a predicted step gets the true a_t while the generator trains: one value, or per phase
     teacher_forcing: float | dict[str, float] = 0.0
     separate_gradients: bool = False  # dual phase: frame losses -> generator only, action loss -> actor only
@@ -232,7 +233,8 @@ class Trainer:
                                         feature_matching=c.feature_matching_weight) if use_adv else None,
             teacher_forcing=phase_value(c.teacher_forcing, self.phase), separate_gradients=c.separate_gradients,
             actor_through_generator=c.actor_through_generator, input_action_noise=c.input_action_noise,
-            input_action_noise_share=c.input_action_noise_share, kl_weight=c.kl_weight,
+            input_action_noise_share=c.input_action_noise_share, input_action_noise_on=c.input_action_noise_on,
+            kl_weight=c.kl_weight,
         )
         for opt in self.optimizers.values():
             for group in opt.param_groups:

@@ -92,21 +92,27 @@ class ACVGWorldModel(nn.Module):
 
     # ------------------------------------------------------------------ stepwise API
     def init_state(self, context: TensorDictBase, isolate_actor: bool = False,
-                   target_frame: torch.Tensor | None = None) -> TensorDict:
+                   target_frame: torch.Tensor | None = None, actor_actions: torch.Tensor | None = None) -> TensorDict:
         """Warm up over a context of batch [*, K] and return the state at t = K (holding x~_K, a~_K).
 
         Steps 0..K-2 only advance the recurrent states (`observe`: no prediction is needed); the last
         context step is an ordinary `step_module` step from x_{K-1}, o_{K-1} with a_{K-1}.
         target_frame: the true x_K [*, 3, H, W], for a stochastic generator's posterior step (the state
-        then holds its "kl")."""
+        then holds its "kl").
+        actor_actions: what the actor's LSTMCell reads over the context [*, K, m] in place of the context's
+        actions (which the generator reads); None: the same."""
         frames, flows, actions, lead = self._check_context(context)
         b, k = frames.shape[:2]
+        if actor_actions is None:
+            actor_actions = actions
+        else:
+            actor_actions = self._check_actor_actions(actor_actions, lead, k).reshape(-1, k, self.action_dim)
         gen = self.generator.init_state(b, frames.device, frames.dtype)
         act = self.actor.init_state(b, frames.device, frames.dtype) if self.has_actor else None
         for t in range(k - 1):
             gen = self.generator.observe(frames[:, t], flows[:, t], actions[:, t], gen)
             if act is not None:
-                act = self.actor.observe(actions[:, t], act)
+                act = self.actor.observe(actor_actions[:, t], act)
         last = TensorDict({"frame": frames[:, -1], "flow": flows[:, -1], "held_action": actions[:, -1]}, batch_size=[b])
         if gen:
             last.set("generator", TensorDict(dict(zip(self.generator.state_names, gen)), batch_size=[b]))
@@ -114,7 +120,8 @@ class ACVGWorldModel(nn.Module):
             last.set("actor", TensorDict(dict(zip(self.actor.state_names, act)), batch_size=[b]))
         if target_frame is not None:
             target_frame = target_frame.reshape(b, *target_frame.shape[len(lead):])
-        state = self.step_module(isolate_actor).transition(last, actions[:, -1], target_frame)
+        actor_last = None if actor_actions is actions else actor_actions[:, -1]
+        state = self.step_module(isolate_actor).transition(last, actions[:, -1], target_frame, actor_last)
         return state.reshape(*lead)
 
     def step(self, state: TensorDictBase, action: torch.Tensor | None = None,
@@ -136,6 +143,7 @@ class ACVGWorldModel(nn.Module):
         teacher_mask: torch.Tensor | None = None,
         isolate_actor: bool = False,
         future_frames: torch.Tensor | None = None,
+        actor_actions: torch.Tensor | None = None,
     ) -> TensorDict:
         """Predict x~_K..x~_{K+T-1} (T = horizon) from a context of batch [*, K].
 
@@ -143,6 +151,10 @@ class ACVGWorldModel(nn.Module):
         isolate_actor: see `step` (also at the last context step).
         future_frames: the true x_K..x_{K+T-1} [*, T, 3, H, W], for a stochastic generator in training: each
             step's latent comes from its posterior given the true next frame (without them, from its prior).
+        actor_actions: [*, K + T, m], what the actor's LSTMCell reads wherever the generator reads a recorded
+            action: a_0..a_{K-1} over the context, then (given, teacher-forced, or the held a_{K-1}) its own
+            copy; the actor's predictions are read by both. None: the actor reads what the generator reads.
+            A training objective perturbs the generator's actions and keeps the actor's clean with it.
         Returns a TensorDict of batch [*, T]: "frame", "flow", "action" (paired with each frame),
         "latent" (if any), "action_pred" (the actor's a~_t, if there is an actor) and, with future_frames,
         "kl" (each step's KL(posterior || prior)).
@@ -160,7 +172,14 @@ class ACVGWorldModel(nn.Module):
                 raise ValueError(f"future_frames must be [{', '.join(map(str, lead))}, >= {horizon}, C, H, W], "
                                  f"got {list(future_frames.shape)}")
         target = (lambda i: future_frames[..., i, :, :, :]) if future_frames is not None else (lambda i: None)
-        state = self.init_state(context, isolate_actor, target(0))
+        actor_context = actor_future = None
+        if actor_actions is not None:
+            if not self.has_actor:
+                raise ValueError("actor_actions are what an actor reads; this model has no actor")
+            k = context.batch_size[-1]
+            actor_actions = self._check_actor_actions(actor_actions, context.batch_size[:-1], k + horizon)
+            actor_context, actor_future = actor_actions[..., :k, :], actor_actions[..., k:, :]
+        state = self.init_state(context, isolate_actor, target(0), actor_context)
         lead = state.batch_size
         if action_mode == "given" or teacher_mask is not None:
             future_actions = self._check_future_actions(future_actions, lead, horizon)
@@ -178,15 +197,22 @@ class ACVGWorldModel(nn.Module):
         outputs = {key: [state.get(key)] for key in keys}
         actions = []
         for i in range(horizon):
+            actor_action = None  # what the actor reads in place of `action`, where it has its own copy
             if action_mode == "given":
                 action = future_actions[..., i, :]
+                actor_action = actor_future[..., i, :] if actor_future is not None else None
             else:
                 action = state.get("action_pred") if closed else state.get("held_action")
+                if actor_future is not None and not closed:
+                    actor_action = actor_context[..., -1, :]
                 if teacher_mask is not None:
                     action = torch.where(teacher_mask[..., i, None], future_actions[..., i, :], action)
+                    if actor_future is not None:
+                        own = state.get("action_pred") if closed else actor_context[..., -1, :]
+                        actor_action = torch.where(teacher_mask[..., i, None], actor_future[..., i, :], own)
             actions.append(action)
             if i < horizon - 1:
-                state = step.transition(state, action, target(i + 1))
+                state = step.transition(state, action, target(i + 1), actor_action)
                 for key, values in outputs.items():
                     values.append(state.get(key))
         dim = len(lead)
@@ -197,9 +223,11 @@ class ACVGWorldModel(nn.Module):
 
     def forward(self, context: TensorDictBase, horizon: int, action_mode: str = "closed_loop",
                 future_actions: torch.Tensor | None = None, teacher_mask: torch.Tensor | None = None,
-                isolate_actor: bool = False, future_frames: torch.Tensor | None = None) -> TensorDict:
+                isolate_actor: bool = False, future_frames: torch.Tensor | None = None,
+                actor_actions: torch.Tensor | None = None) -> TensorDict:
         """Same as `rollout` (so wrappers that call the module, e.g. DDP, run the rollout)."""
-        return self.rollout(context, horizon, action_mode, future_actions, teacher_mask, isolate_actor, future_frames)
+        return self.rollout(context, horizon, action_mode, future_actions, teacher_mask, isolate_actor, future_frames,
+                            actor_actions)
 
     def as_torchrl_world_model(self, reward=None):
         """This model as a `torchrl.modules.WorldModel` (encoder: context -> state, dynamics: the step module,
@@ -245,6 +273,14 @@ class ACVGWorldModel(nn.Module):
                 raise ValueError(f"context {name!r} must be [*, K, {', '.join(map(str, shape))}], "
                                  f"got {list(context.get(name).shape)}")
         return frames, flows, actions, lead
+
+    def _check_actor_actions(self, actor_actions: torch.Tensor, lead: torch.Size, length: int) -> torch.Tensor:
+        """[*lead, >= length, m] -> [*lead, length, m] (init_state flattens lead itself)."""
+        if tuple(actor_actions.shape[:len(lead)]) != tuple(lead) or actor_actions.dim() != len(lead) + 2 \
+                or actor_actions.shape[-1] != self.action_dim or actor_actions.shape[-2] < length:
+            raise ValueError(f"actor_actions must be [{', '.join(map(str, lead))}, >= {length}, {self.action_dim}], "
+                             f"got {list(actor_actions.shape)}")
+        return actor_actions[..., :length, :]
 
     def _check_future_actions(self, future_actions, lead: torch.Size, horizon: int) -> torch.Tensor:
         if future_actions is None:

@@ -58,12 +58,13 @@ class WorldModelStep(TensorDictModuleBase):
             self._actor_out = [k[1:] for k in self.actor.out_keys]
 
     def transition(self, tensordict: TensorDictBase, action: torch.Tensor | None = None,
-                   target_frame: torch.Tensor | None = None) -> TensorDict:
+                   target_frame: torch.Tensor | None = None, actor_action: torch.Tensor | None = None) -> TensorDict:
         """The state at t+1 (what `forward` writes under "next") as a new TensorDict, from the state at t and
         a_t (`action`, default: the tensordict's "action"). The rollout's and the env's hot path.
 
         target_frame: the true x_{t+1}, for a stochastic generator's training step (its latent from the
-        posterior); the new state then also holds "kl", KL(posterior || prior) of the step."""
+        posterior); the new state then also holds "kl", KL(posterior || prior) of the step.
+        actor_action: what the actor's LSTMCell reads as a_t (default: `action`, what the generator reads)."""
         get = tensordict.get
         action = get("action") if action is None else action
         inputs = [get(k) for k in self._generator_in]
@@ -80,7 +81,8 @@ class WorldModelStep(TensorDictModuleBase):
         if self.actor is not None:
             latent = nxt["latent"].detach() if self.isolate_actor else nxt["latent"]
             inputs = [get(k) if k in self._actor_in else None for k in self.actor.in_keys]
-            inputs[self._actor_action_index], inputs[self._actor_latent_index] = action, latent
+            inputs[self._actor_action_index] = action if actor_action is None else actor_action
+            inputs[self._actor_latent_index] = latent
             for key, value in zip(self._actor_out, self.actor.module(*inputs)):
                 _put(nxt, key, value)
         return TensorDict(nxt, batch_size=tensordict.batch_size, device=tensordict.device)
