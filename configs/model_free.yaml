@@ -1,5 +1,5 @@
 # python recipes/train_model_free.py out=runs/model_free real_steps=N [task=goal|turn_goal] [key=value ...]
-# A model-free baseline: torchrl PPO (ClipPPOLoss + GAE) trained on the real goal task for `real_steps` real env
+# A model-free baseline: torchrl PPO (ClipPPOLoss + GAE) or SAC (SACLoss) trained on the real goal task for `real_steps` real env
 # steps, then evaluated on the seeded episodes of recipes/control.py and recipes/train_policy.py. Re-running the
 # same command resumes; a finished run only re-evaluates.
 defaults:
@@ -17,9 +17,10 @@ progress: true        # tqdm bars for training and the episodes
 
 image_size: 64        # the camera's pixels (square), the networks' input
 real_steps: ???       # the budget: real env steps the collector draws, a multiple of frames_per_batch
-frames_per_batch: 1024   # real steps per PPO iteration; each batch starts a fresh episode (exact resumes)
-ppo_epochs: 4         # passes over each batch
-minibatch: 128        # frames per gradient step, a divisor of frames_per_batch
+frames_per_batch: 1024   # real steps per iteration; each batch starts a fresh episode (exact resumes)
+algorithm: ppo        # ppo: on-policy, each batch fitted and dropped | sac: off-policy, from a replay buffer (sac.*)
+ppo_epochs: 4         # PPO: passes over each batch
+minibatch: 128        # PPO: frames per gradient step, a divisor of frames_per_batch
 lr: 3.0e-4            # Adam, policy and value together
 clip_epsilon: 0.2     # PPO's clip of the probability ratio
 gamma: 0.99           # discount
@@ -28,9 +29,17 @@ entropy_coef: 1.0e-3  # weight of the entropy bonus (a one-sample estimate: Tanh
 critic_coef: 1.0      # weight of the value loss (smooth L1 to GAE's value target)
 grad_clip: 0.5        # max gradient norm per step; null: none
 
-checkpoint_every: 10  # PPO iterations between checkpoints (and one at the end)
+sac:                  # algorithm=sac only (lr, gamma and grad_clip above are shared)
+  buffer_size: 16384  # the replay buffer: the newest real steps kept (~0.3 MB each at 64 px, in memory and at each checkpoint)
+  batch_size: 64      # transitions per SAC update
+  updates_per_batch: 256   # SAC updates after each batch of frames_per_batch real steps (0.25 per real step)
+  tau: 0.005          # the target critics' soft update per SAC update
+  alpha_init: 1.0     # the entropy temperature's start; it is learned toward -dim(action) entropy
+  random_steps: 1024  # the first real steps at uniformly random actions, before the policy acts
+
+checkpoint_every: 10  # iterations between checkpoints (and one at the end)
 keep_checkpoints: 3   # the newest kept in OUT/training/checkpoints
-log_every: 1          # PPO iterations between logged scalars
+log_every: 1          # iterations between logged scalars
 
 eval:                 # the trained policy (its deterministic action: the squashed mean) on the real env
   episodes: 20        # seeded episodes

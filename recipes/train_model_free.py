@@ -1,13 +1,16 @@
-"""A model-free baseline: PPO on the real goal task for a budget of real env steps, then the seeded evaluation.
+"""A model-free baseline: PPO or SAC on the real goal task for a budget of real env steps, then the seeded evaluation.
 
     python recipes/train_model_free.py out=runs/model_free real_steps=16384
     python recipes/train_model_free.py out=runs/model_free_turn task=turn_goal real_steps=163840
+    python recipes/train_model_free.py out=runs/sac_turn task=turn_goal real_steps=16384 algorithm=sac
     python recipes/train_model_free.py out=/tmp/model_free model_free=tiny      # a quick check that it runs
 
 A torchrl `Collector` drives the real env (frames, flow and goal in the world model's convention, normalized
 actions: `make_model_env`) with a stochastic image policy (`acvg_rl.agents.make_stochastic_policy`, a TanhNormal)
 for `real_steps` steps, `frames_per_batch` at a time; each batch is fitted with torchrl's ClipPPOLoss on GAE
-advantages (`ppo_epochs` passes of `minibatch` frames). The reward is the env's own (metres gained toward the
+advantages (`ppo_epochs` passes of `minibatch` frames); with `algorithm=sac`, each batch goes into a replay buffer
+of the last `sac.buffer_size` real steps and `sac.updates_per_batch` steps of torchrl's SACLoss (twin Q critics,
+a learned temperature, SoftUpdate targets) follow, the first `sac.random_steps` real steps drawn at random. The reward is the env's own (metres gained toward the
 goal, a bonus on success, a penalty on a collision). Every training episode resets on an even seed
 (`acvg_rl.data.recorder.reset_seed(seed, "train", i)`); the evaluation's `eval.episodes` episodes are
 `control_seeds(eval.seed, ...)`, odd: floor plans never used in training, the episodes of recipes/control.py and
@@ -33,6 +36,7 @@ import gymnasium as gym
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
 from torch.nn.utils import clip_grad_norm_
 from torchrl.collectors import Collector
 from torchrl.data import Categorical, LazyTensorStorage, ReplayBuffer, Unbounded
@@ -40,14 +44,15 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.libs.gym import default_info_dict_reader
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives import ClipPPOLoss, SACLoss, SoftUpdate
 from torchrl.objectives.value import GAE
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from acvg_rl.agents import make_stochastic_policy, make_value
+from acvg_rl.agents import make_qvalue, make_stochastic_policy, make_value
 from acvg_rl.config_rules import (check_known_keys, check_same_training, BOOL, TEXT, ConfigError, check_all,
-                                  check_device, fail, integer, is_int, lookup, number, one_of, optional, resolve)
+                                  check_device, fail, first_line, integer, is_int, lookup, number, one_of, optional,
+                                  resolve)
 from acvg_rl.control import control_seeds, make_goal_env, run_episode, summarise
 from acvg_rl.data.recorder import reset_seed
 from acvg_rl.envs import NoRouteError
@@ -67,8 +72,12 @@ TOOL = "train_model_free"
 MAX_SKIPPED_PLANS = 100
 OUTPUTS = ("policy.pt", "eval.json", "episodes.csv", "results.md", "model_free_config.yaml", "training")
 #: the keys a checkpoint was trained with: a resume must keep them (real_steps and eval.* may change)
-TRAINING_KEYS = ("seed", "image_size", "frames_per_batch", "ppo_epochs", "minibatch", "lr", "clip_epsilon", "gamma",
-                 "lmbda", "entropy_coef", "critic_coef", "grad_clip", "task")
+TRAINING_KEYS = ("algorithm", "seed", "image_size", "frames_per_batch", "ppo_epochs", "minibatch", "lr", "clip_epsilon",
+                 "gamma", "lmbda", "entropy_coef", "critic_coef", "grad_clip", "sac", "task")
+ALGORITHMS = ("ppo", "sac")
+#: what SAC's replay buffer keeps of a real step: the observations, the action, and what followed it
+TRANSITION_KEYS = ("frame", "flow", "goal", "action", ("next", "frame"), ("next", "flow"), ("next", "goal"),
+                   ("next", "reward"), ("next", "done"), ("next", "terminated"))
 MAX_REAL_STEPS = 100_000_000
 #: real steps held at once (a batch and its copy in the minibatch buffer: ~0.3 MB a step at 64 px)
 MAX_FRAMES_PER_BATCH = 16_384
@@ -143,17 +152,28 @@ def train_model_free(cfg: DictConfig) -> dict:
     out = Path(cfg.out)
     task = OmegaConf.to_container(cfg.task, resolve=True)
 
-    # 1. The real env (training seeds), the stochastic policy and the value, PPO's loss and GAE.
+    # 1. The real env (training seeds), the stochastic policy; PPO's value, loss and GAE, or SAC's twin Q critics,
+    # loss, target updates and replay buffer.
     torch.manual_seed(cfg.seed)
     env, resets = make_training_env(cfg.image_size, task, cfg.seed)
     policy = make_stochastic_policy(cfg.image_size, env.action_spec).to(device)
-    value = make_value(cfg.image_size).to(device)
-    advantage = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=value, average_gae=False)
-    loss_module = ClipPPOLoss(policy, value, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coef,
-                              critic_coeff=cfg.critic_coef, normalize_advantage=True)
+    sac = cfg.algorithm == "sac"
+    if sac:
+        critic = make_qvalue(cfg.image_size, env.action_spec.shape[-1]).to(device)
+        loss_module = SACLoss(policy, critic, num_qvalue_nets=2, loss_function="l2", action_spec=env.action_spec,
+                              alpha_init=cfg.sac.alpha_init)
+        loss_module.make_value_estimator(gamma=cfg.gamma)
+        target_update = SoftUpdate(loss_module, tau=cfg.sac.tau)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.sac.buffer_size, device=device),
+                              batch_size=cfg.sac.batch_size)
+    else:
+        critic = make_value(cfg.image_size).to(device)
+        advantage = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
+        loss_module = ClipPPOLoss(policy, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coef,
+                                  critic_coeff=cfg.critic_coef, normalize_advantage=True)
+        buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch, device=device),
+                              sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
-    buffer = ReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch, device=device),
-                          sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch)
 
     # 2. Resume from the newest checkpoint, or claim `out` and start.
     resolved = resolve(cfg)
@@ -165,7 +185,11 @@ def train_model_free(cfg: DictConfig) -> dict:
         state, path = found
         check_same_training(state["trained_with"], trained_with, TRAINING_KEYS, path)
         policy.load_state_dict(state["policy"])
-        value.load_state_dict(state["value"])
+        if sac:  # the critics (SACLoss holds its own copies), their targets, the temperature; the replay buffer
+            loss_module.load_state_dict(state["loss"])
+            load_replay_buffer(buffer, ckpt_dir, int(state["real_env_steps"]))
+        else:
+            critic.load_state_dict(state["value"])
         optimizer.load_state_dict(state["optimizer"])
         start, iteration, episodes = int(state["real_env_steps"]), int(state["iteration"]), int(state["episodes"])
         next_index, rng = int(state["next_reset_index"]), state["rng"]
@@ -180,19 +204,25 @@ def train_model_free(cfg: DictConfig) -> dict:
         folder.commit()  # `out` now records training/ as this tool's: a re-run may resume into it
 
     def checkpoint() -> None:
-        save_checkpoint(ckpt_dir, {"real_env_steps": real_env_steps, "iteration": iteration, "episodes": episodes,
-                                   "next_reset_index": resets.next_index, "policy": policy.state_dict(),
-                                   "value": value.state_dict(), "optimizer": optimizer.state_dict(),
-                                   "rng": torch.get_rng_state(), "trained_with": trained_with},
-                        keep=cfg.keep_checkpoints)
+        state = {"real_env_steps": real_env_steps, "iteration": iteration, "episodes": episodes,
+                 "next_reset_index": resets.next_index, "policy": policy.state_dict(),
+                 "optimizer": optimizer.state_dict(), "rng": torch.get_rng_state(), "trained_with": trained_with}
+        state.update(critics(loss_module) if sac else {"value": critic.state_dict()})
+        if sac:  # the buffer first, named by its real step: a checkpoint never points at a buffer not yet written
+            save_replay_buffer(buffer, ckpt_dir, real_env_steps)
+        save_checkpoint(ckpt_dir, state, keep=cfg.keep_checkpoints)
+        if sac:
+            prune_replay_buffers(ckpt_dir)
 
     # 3. PPO on the real env: every batch a fresh episode on the next training seed, `ppo_epochs` passes of
-    # minibatches over it with GAE recomputed before each pass.
+    # minibatches over it with GAE recomputed before each pass. SAC: the batch into the replay buffer, then
+    # `sac.updates_per_batch` updates on minibatches drawn from it.
     real_env_steps = start
+    random_steps = max(0, cfg.sac.random_steps - start) if sac else 0
     collector = None if start == cfg.real_steps else Collector(
         env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=cfg.real_steps - start,
-        reset_at_each_iter=True, policy_device=device, env_device="cpu", storing_device=device,
-        auto_register_policy_transforms=False)  # the policy keeps no state between steps
+        init_random_frames=random_steps, reset_at_each_iter=True, policy_device=device, env_device="cpu",
+        storing_device=device, auto_register_policy_transforms=False)  # the policy keeps no state between steps
     resets.next_index = next_index  # the collector's own first reset is redone by its first batch's
     if collector is not None:
         if rng is not None:
@@ -204,7 +234,11 @@ def train_model_free(cfg: DictConfig) -> dict:
             iteration += 1
             episodes += episodes_begun(batch)
             check_training_seeds(batch.get("plan_seed"))
-            scalars = ppo_update(batch, advantage, loss_module, optimizer, buffer, cfg)
+            if sac:
+                buffer.extend(batch.reshape(-1).select(*TRANSITION_KEYS))
+                scalars = sac_update(loss_module, target_update, optimizer, buffer, cfg)
+            else:
+                scalars = ppo_update(batch, advantage, loss_module, optimizer, buffer, cfg)
             scalars |= batch_outcomes(batch)
             if not all(map(math.isfinite, scalars.values())):
                 raise TrainingDiverged(f"training diverged at real step {real_env_steps}: {scalars}; lower lr or "
@@ -241,7 +275,8 @@ def train_model_free(cfg: DictConfig) -> dict:
               "training_seeds": f"acvg_rl.data.recorder.reset_seed({cfg.seed}, 'train', i) for i < {resets.next_index}",
               "task": cfg.task.id, "seeds": seeds, "summary": summary, "config": resolved}
     folder = OutputFolder.claim(out, TOOL, outputs=OUTPUTS)
-    torch.save({"kind": "model_free", "policy": policy.state_dict(), "value": value.cpu().state_dict(),
+    torch.save({"kind": "model_free", "algorithm": cfg.algorithm, "policy": policy.state_dict(),
+                **(critics(loss_module.cpu()) if sac else {"value": critic.cpu().state_dict()}),
                 "image_size": cfg.image_size,
                 **convention.as_record(), "keys": list(policy.in_keys), "real_env_steps": real_env_steps},
                folder.staging / "policy.pt")
@@ -287,6 +322,71 @@ def ppo_update(batch, advantage: GAE, loss_module: ClipPPOLoss, optimizer: torch
     return {name: v / steps for name, v in sums.items()}
 
 
+def sac_update(loss_module: SACLoss, target_update: SoftUpdate, optimizer: torch.optim.Optimizer,
+               buffer: ReplayBuffer, cfg: DictConfig) -> dict[str, float]:
+    """`sac.updates_per_batch` SAC steps (actor, twin critics and temperature together; the targets' soft update
+    after each) on minibatches drawn uniformly from the replay buffer; their mean losses."""
+    steps = cfg.sac.updates_per_batch
+    sums: dict[str, float] = {}
+    for _ in range(steps):
+        losses = loss_module(buffer.sample())
+        total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
+        optimizer.zero_grad()
+        total.backward()
+        norm = clip_grad_norm_(loss_module.parameters(), cfg.grad_clip or math.inf)
+        optimizer.step()
+        target_update.step()
+        for name in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
+            sums[name] = sums.get(name, 0.0) + losses[name].item()
+        sums["grad_norm"] = sums.get("grad_norm", 0.0) + norm.item()
+    return {name: v / steps for name, v in sums.items()}
+
+
+def critics(loss_module: SACLoss) -> dict:
+    """SAC's critics as saved: the loss module's state (its twin Q networks, their targets and the temperature)."""
+    return {"loss": loss_module.state_dict()}
+
+
+def replay_buffer_file(ckpt_dir: Path, real_env_steps: int) -> Path:
+    """The replay buffer that goes with the checkpoint at `real_env_steps` (beside the checkpoints)."""
+    return ckpt_dir / f"replay_buffer_{real_env_steps:010d}.pt"
+
+
+def save_replay_buffer(buffer: ReplayBuffer, ckpt_dir: Path, real_env_steps: int) -> None:
+    """The buffer's rows (plain tensors) and its writer's cursor, written atomically: torch.load(weights_only=True)
+    reads it back, so a resume unpickles no code."""
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    path = replay_buffer_file(ckpt_dir, real_env_steps)
+    rows = buffer.storage[:len(buffer)]
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"real_env_steps": real_env_steps, "rows": rows.to_dict(), "writer": buffer.writer.state_dict()}, tmp)
+    tmp.replace(path)
+
+
+def load_replay_buffer(buffer: ReplayBuffer, ckpt_dir: Path, real_env_steps: int) -> None:
+    """Refill `buffer` as it was at the checkpoint of `real_env_steps`; a missing or foreign file: one line."""
+    path = replay_buffer_file(ckpt_dir, real_env_steps)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the replay buffer of the checkpoint at real step {real_env_steps} is "
+                                f"missing; SAC cannot resume without it (start a new `out`)")
+    try:
+        record = torch.load(path, map_location="cpu", weights_only=True)
+        rows = TensorDict(record["rows"], batch_size=[len(record["rows"]["action"])])
+        if int(record["real_env_steps"]) != real_env_steps:
+            raise ValueError(f"holds real step {record['real_env_steps']}")
+    except Exception as e:  # noqa: BLE001 - whatever a damaged file raises, it is one line here
+        raise ValueError(f"{path}: not the replay buffer of the checkpoint at real step {real_env_steps} "
+                         f"({first_line(str(e)) or type(e).__name__})") from None
+    buffer.extend(rows.to(buffer.storage.device))
+    buffer.writer.load_state_dict(record["writer"])
+
+
+def prune_replay_buffers(ckpt_dir: Path) -> None:
+    """Remove the replay buffers of this recipe's checkpoints but the newest (each holds up to sac.buffer_size steps)."""
+    for old in sorted(ckpt_dir.glob("replay_buffer_*.pt"))[:-1]:
+        old.unlink()
+
+
 def episodes_begun(batch) -> int:
     """The episodes a batch drove (at least one step of each): its first, and one after every end but its last."""
     return 1 + int(batch.get(("next", "done")).reshape(-1)[:-1].sum())
@@ -311,18 +411,27 @@ def check_training_seeds(plan_seeds: torch.Tensor) -> None:
 def format_results(report: dict) -> list[str]:
     """results.md: how much real data the agent trained on and how it did on the evaluation episodes."""
     cfg, s = report["config"], report["summary"]
+    name = cfg["algorithm"].upper()
+    if cfg["algorithm"] == "sac":
+        sac = cfg["sac"]
+        method = (f"torchrl's SACLoss (twin Q critics, learned temperature from {sac['alpha_init']}, targets' soft "
+                  f"update tau {sac['tau']}, gamma {cfg['gamma']}), {sac['updates_per_batch']} updates of "
+                  f"minibatches of {sac['batch_size']} per batch from a replay buffer of {sac['buffer_size']} "
+                  f"steps, the first {sac['random_steps']} real steps at random")
+    else:
+        method = (f"torchrl's ClipPPOLoss (clip {cfg['clip_epsilon']}, entropy {cfg['entropy_coef']}) on GAE "
+                  f"advantages (gamma {cfg['gamma']}, lambda {cfg['lmbda']}), {cfg['ppo_epochs']} epochs of "
+                  f"minibatches of {cfg['minibatch']}")
     return [
-        "# A model-free baseline (PPO on the real env)", "",
-        f"PPO trained on {report['real_env_steps']} real env steps of {report['task']} ({report['iterations']} "
+        f"# A model-free baseline ({name} on the real env)", "",
+        f"{name} trained on {report['real_env_steps']} real env steps of {report['task']} ({report['iterations']} "
         f"batches of {cfg['frames_per_batch']}, {report['training_episodes']} training episodes on even reset "
-        f"seeds); torchrl's ClipPPOLoss (clip {cfg['clip_epsilon']}, entropy {cfg['entropy_coef']}) on GAE "
-        f"advantages (gamma {cfg['gamma']}, lambda {cfg['lmbda']}), {cfg['ppo_epochs']} epochs of minibatches of "
-        f"{cfg['minibatch']}, the env's own reward.",
+        f"seeds); {method}, the env's own reward.",
         f"Real env: {s['episodes']} episodes (reset seeds {report['seeds'][0]}..{report['seeds'][-1]}, odd: floor "
         f"plans never used in training), budget {cfg['task']['max_steps']} steps, the policy's deterministic "
         f"action. Rates with 95% Wilson intervals.", "",
         *SUMMARY_HEADER,
-        summary_row(f"PPO ({report['real_env_steps']} real steps)", s),
+        summary_row(f"{name} ({report['real_env_steps']} real steps)", s),
     ]
 
 
@@ -330,10 +439,13 @@ def check_config(cfg: DictConfig) -> None:
     """Refuse a config this recipe cannot run with (a ConfigError of one line), before anything is built."""
     c = resolve(cfg)
     known = {"out", "seed", "device", "num_threads", "progress", "image_size", "real_steps", "frames_per_batch",
-             "ppo_epochs", "minibatch", "lr", "clip_epsilon", "gamma", "lmbda", "entropy_coef", "critic_coef",
-             "grad_clip", "checkpoint_every", "keep_checkpoints", "log_every", "eval", "task", "logger"}
+             "algorithm", "ppo_epochs", "minibatch", "lr", "clip_epsilon", "gamma", "lmbda", "entropy_coef",
+             "critic_coef", "grad_clip", "sac", "checkpoint_every", "keep_checkpoints", "log_every", "eval", "task",
+             "logger"}
     check_known_keys(c, known, CONFIG_FILE)
     check_known_keys(lookup(c, "eval", CONFIG_FILE), {"episodes", "seed"}, CONFIG_FILE, prefix="eval.")
+    check_known_keys(lookup(c, "sac", CONFIG_FILE), {"buffer_size", "batch_size", "updates_per_batch", "tau",
+                                                      "alpha_init", "random_steps"}, CONFIG_FILE, prefix="sac.")
     check_all(c, {
         "out": TEXT, "seed": integer(0, 2 ** 31 - 1), "num_threads": optional(integer(1, 1024)), "progress": BOOL,
         "real_steps": integer(1, MAX_REAL_STEPS), "frames_per_batch": integer(2, MAX_FRAMES_PER_BATCH),
@@ -344,6 +456,10 @@ def check_config(cfg: DictConfig) -> None:
         "grad_clip": optional(number(0, strict=True)), "checkpoint_every": integer(1, 10_000_000),
         "keep_checkpoints": integer(1, 1000), "log_every": integer(1, 10_000_000),
         "eval.episodes": integer(1, 10_000), "eval.seed": integer(0, 2 ** 31 - 1),
+        "algorithm": one_of(*ALGORITHMS), "sac.buffer_size": integer(1, MAX_REAL_STEPS),
+        "sac.batch_size": integer(1, MAX_FRAMES_PER_BATCH), "sac.updates_per_batch": integer(0, 10_000_000),
+        "sac.tau": number(0, strict=True, high=1.0), "sac.alpha_init": number(0, strict=True),
+        "sac.random_steps": integer(0, MAX_REAL_STEPS),
         "logger.backend": one_of("csv", "tensorboard"),
     }, CONFIG_FILE)
     size = c.get("image_size")
@@ -354,6 +470,8 @@ def check_config(cfg: DictConfig) -> None:
     if steps % per_batch:
         raise fail("real_steps", steps, f"a multiple of frames_per_batch={per_batch} (e.g. "
                                         f"{-(-steps // per_batch) * per_batch})")
+    if c["algorithm"] == "sac" and c["sac"]["random_steps"] % per_batch:
+        raise fail("sac.random_steps", c["sac"]["random_steps"], f"a multiple of frames_per_batch={per_batch}")
     if c["frames_per_batch"] % c["minibatch"]:
         raise fail("minibatch", c["minibatch"], f"a divisor of frames_per_batch={c['frames_per_batch']}")
     check_goal_task(c, CONFIG_FILE, image_size=c["image_size"], max_steps=100_000)

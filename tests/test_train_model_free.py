@@ -182,6 +182,10 @@ def test_two_half_runs_give_the_weights_of_one_and_a_finished_run_only_re_evalua
     (["clip_epsilon=0"], "config clip_epsilon=0: expected a number in (0, 1]"),
     (["task.id=CartPole-v1"], "config task.id='CartPole-v1': expected one of acvg_rl/EgoCorridorGoal-v0"),
     (["task.num_pedestrians=-1"], "config task (acvg_rl/EgoCorridorGoal-v0): "),
+    (["algorithm=dqn"], "config algorithm='dqn': expected one of"),
+    (["algorithm=sac", "sac.random_steps=50"], "config sac.random_steps=50: expected a multiple of frames_per_batch=100"),
+    (["+sac.bufer_size=10"], "config key sac.bufer_size: not a key of configs/model_free.yaml"),
+    (["sac.tau=0"], "config sac.tau=0: expected a number in (0, 1]"),
 ])
 def test_a_bad_config_is_refused_in_one_line(overrides, message, recipe, tmp_path):
     with pytest.raises(ConfigError) as refused:
@@ -231,3 +235,44 @@ def test_a_training_seed_whose_plan_has_no_route_is_passed_over(recipe):
     stuck = recipe.TrainingResets(Planless([recipe.training_seed(3, i) for i in range(3)]), 3, max_skips=3)
     with pytest.raises(RuntimeError, match="3 training seeds in a row"):
         stuck.reset()
+
+
+SAC = ["algorithm=sac"]
+
+
+def test_sac_trains_the_policy_it_saves_and_two_half_runs_give_the_weights_of_one(recipe, tmp_path):
+    whole, halves = tmp_path / "whole", tmp_path / "halves"
+    report = recipe.train_model_free(_config(f"out={whole}", *TINY, *SAC))
+    assert report["real_env_steps"] == 200 and report["config"]["algorithm"] == "sac"
+    saved = _weights(whole)
+    assert saved["algorithm"] == "sac" and "loss" in saved and "value" not in saved
+    torch.manual_seed(0)  # the recipe's initialisation: the saved policy moved from it
+    spec = Bounded(-torch.ones(2), torch.ones(2), shape=(2,))
+    initial = make_stochastic_policy(32, spec).state_dict()
+    assert any(not torch.equal(initial[k], saved["policy"][k]) for k in initial)
+    assert _steps_logged(whole, "loss_qvalue") == [100, 200]
+    assert "SAC (200 real steps)" in (whole / "results.md").read_text()
+    assert len(list((whole / "training" / "checkpoints").glob("replay_buffer_*.pt"))) == 1  # the newest only
+
+    recipe.train_model_free(_config(f"out={halves}", *TINY, *SAC, "real_steps=100"))
+    recipe.train_model_free(_config(f"out={halves}", *TINY, *SAC))  # resumes with the replay buffer of step 100
+    resumed = _weights(halves)
+    for net in ("policy", "loss"):
+        for k in saved[net]:
+            assert torch.equal(resumed[net][k], saved[net][k]), (net, k)
+    assert _outcome(halves) == _outcome(whole)
+    policy = load_policy(halves)
+    assert policy.kind == "model_free"
+
+
+def test_sac_refuses_to_resume_without_its_replay_buffer(recipe, tmp_path):
+    out = tmp_path / "sac"
+    recipe.train_model_free(_config(f"out={out}", *TINY, *SAC, "real_steps=100"))
+    [buffer] = (out / "training" / "checkpoints").glob("replay_buffer_*.pt")
+    buffer.write_bytes(b"not a buffer")
+    with pytest.raises(ValueError, match=r"replay_buffer_0000000100.pt: not the replay buffer of the checkpoint at "
+                                         r"real step 100"):
+        recipe.train_model_free(_config(f"out={out}", *TINY, *SAC))
+    buffer.unlink()
+    with pytest.raises(FileNotFoundError, match=r"is missing; SAC cannot resume without it"):
+        recipe.train_model_free(_config(f"out={out}", *TINY, *SAC))

@@ -77,6 +77,24 @@ class ImageValue(nn.Module):
         return self.head(self.encoder(x.reshape(-1, *x.shape[-3:]))).reshape(*lead, 1)
 
 
+class ImageQValue(nn.Module):
+    """(frame, flow, goal, action) -> Q [*, 1]: the observations' encoding joined with the action in an MLP."""
+
+    def __init__(self, image_size: int, action_dim: int, widths: Sequence[int] = (16, 32, 32), hidden: int = 64,
+                 keys: Sequence[str] = OBSERVATION_KEYS) -> None:
+        super().__init__()
+        self.keys = tuple(keys)
+        self.encoder = _encoder(3 * len(self.keys), image_size, widths, hidden)
+        self.head = nn.Sequential(nn.Linear(hidden + action_dim, hidden), nn.ELU(), nn.Linear(hidden, 1))
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        *observations, action = inputs
+        x = torch.cat(observations, dim=-3)
+        lead = x.shape[:-3]
+        z = self.encoder(x.reshape(-1, *x.shape[-3:]))
+        return self.head(torch.cat([z, action.reshape(-1, action.shape[-1])], -1)).reshape(*lead, 1)
+
+
 def make_policy(image_size: int, action_spec, keys: Sequence[str] = OBSERVATION_KEYS, **kwargs) -> TensorDictModule:
     """An `ImagePolicy` as a TorchRL policy (reads `keys`, writes "action") for an env with `action_spec`."""
     space = action_spec.space
@@ -97,6 +115,12 @@ def make_stochastic_policy(image_size: int, action_spec, keys: Sequence[str] = O
                               out_keys=["loc", "scale"])
     return ProbabilisticActor(params, in_keys=["loc", "scale"], spec=action_spec, distribution_class=TanhNormal,
                               distribution_kwargs={"low": low, "high": high}, return_log_prob=True)
+
+
+def make_qvalue(image_size: int, action_dim: int, keys: Sequence[str] = OBSERVATION_KEYS, **kwargs) -> ValueOperator:
+    """An `ImageQValue` as a TorchRL value operator (reads `keys` and "action", writes "state_action_value"),
+    the critic of torchrl's SACLoss."""
+    return ValueOperator(ImageQValue(image_size, action_dim, keys=keys, **kwargs), in_keys=[*keys, "action"])
 
 
 def make_value(image_size: int, keys: Sequence[str] = OBSERVATION_KEYS, **kwargs) -> ValueOperator:
