@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -110,6 +111,26 @@ def test_compiled_mpc_chooses_the_eager_actions_and_leaves_the_model_as_it_was()
     torch.testing.assert_close(chosen[True], chosen[False], rtol=0, atol=1e-5)
     assert model.generator._step == step  # the compiled step is the policy's copy's, not the given model's
     assert all(torch.equal(v, model.state_dict()[k]) for k, v in before.items())
+
+
+def test_a_compiled_step_that_cannot_compile_warns_once_and_steps_eagerly(monkeypatch):
+    def no_compiler(fn, **kwargs):
+        def fails(*args):
+            raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found\nmore")
+        return fails
+
+    monkeypatch.setattr(torch, "compile", no_compiler)
+    calls = []
+    from acvg_rl.control import mpc
+
+    step = mpc.CompiledStep(lambda *args: calls.append(args) or sum(args))
+    with pytest.warns(RuntimeWarning, match=r"torch.compile failed \(InvalidCxxCompiler: No working C\+\+ "
+                                            r"compiler found\); the planner steps the generator eagerly"):
+        assert step(1, 2) == 3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once: the next steps are eager without a word
+        assert step(3, 4) == 7
+    assert calls == [(1, 2), (3, 4)]
 
 
 def test_mpc_in_bf16_plans_in_a_bf16_imagination_and_acts_in_range():

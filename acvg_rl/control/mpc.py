@@ -6,6 +6,7 @@ auto-resets work as with any policy."""
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Sequence
 
 import torch
@@ -14,6 +15,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import TensorDictPrimer
 
+from acvg_rl.config_rules import first_line
 from acvg_rl.control.planners import PLANNERS, make_planner, prior_key
 from acvg_rl.control.rewards import ForwardSpeedReward, GoalViewReward
 from acvg_rl.world_model import ACVGWorldModel, ImaginationEnv
@@ -208,14 +210,25 @@ def planning_model(world_model: ACVGWorldModel, prior: str, compile: bool = Fals
 class CompiledStep:
     """A generator's one-step function through torch.compile (inductor), its weights frozen as constants
     (oneDNN's prepacked convolutions): compiled at the first calls of each batch size, then faster on a CPU
-    (benchmarks/results.md, "Planning"). Frozen weights suit inference only: MPC plans without a graph."""
+    (benchmarks/results.md, "Planning"). Frozen weights suit inference only: MPC plans without a graph.
+    Where compiling fails (no C++ compiler, an unsupported platform), it warns once and steps eagerly: the same
+    choices, at the eager speed."""
 
     def __init__(self, step) -> None:
         import torch._inductor.config as inductor_config  # imported only where compiling is asked for
 
         self.config = inductor_config
+        self.eager = step
         self.compiled = torch.compile(step, dynamic=False)
 
     def __call__(self, *args):
-        with self.config.patch(freezing=True):
-            return self.compiled(*args)
+        if self.compiled is None:
+            return self.eager(*args)
+        try:
+            with self.config.patch(freezing=True):
+                return self.compiled(*args)
+        except Exception as e:  # noqa: BLE001 - torch.compile's failures vary by platform; eager is always there
+            self.compiled = None
+            warnings.warn(f"mpc.compile: torch.compile failed ({first_line(str(e)) or type(e).__name__}); the "
+                          f"planner steps the generator eagerly", RuntimeWarning, stacklevel=2)
+            return self.eager(*args)
