@@ -371,6 +371,7 @@ class Generator(FramePredictor):
         bottlenecks, skips = zip(*(encoder(x) for encoder, x in zip(encoders, inputs)))
         return bottlenecks, self.fusion(skips)
 
+    @torch.compiler.disable  # a data-dependent branch: torch.compile breaks the graph here, by design and silently
     def _one_input(self, frame, flow, state) -> bool:
         """Whether every batch row has the same encoder inputs (a planner's candidates at their first imagined
         step) and the encoders do not read the action: then one row is encoded for all."""
