@@ -16,9 +16,6 @@ model:
     actor_autoregression: 5      # = context: the change adds to a linear predictor from the last 5 actions ("Fourth round")
 loss:
   reduction: mean      # losses averaged over the horizon, as the official code's means
-  input_action_noise: 0.2         # N(0, 0.2) on the generator's action inputs in a tenth of the windows, the actor
-  input_action_noise_share: 0.1   # reading them clean: robust to noisy odometry at no measurable clean cost
-  input_action_noise_on: generator  # ("Noise on the generator's action inputs only")
   discriminator:
     widths: [8, 16, 16, 16]
     kernel_sizes: [3, 3, 3, 3]

@@ -18,9 +18,6 @@ model:
 teacher_forcing: {generator: 1.0, dual: 1.0}
 loss:
   reduction: mean
-  input_action_noise: 0.2
-  input_action_noise_share: 0.1
-  input_action_noise_on: generator
   discriminator:
     widths: [4, 4, 4, 4]
 context: 3

@@ -3,7 +3,7 @@ device: auto
 precision: auto
 channels_last: true
 num_threads: 1
-run_dir: runs/s17/acvg_fa_noise_share10
+run_dir: runs/acvg_fa
 resume: auto
 context: 5
 horizon: 20
@@ -11,7 +11,7 @@ test_horizon: 20
 batch_size: 8
 teacher_forcing:
   generator: 1.0
-  dual: 1.0
+  dual: 0.5
 optim:
   lr: 0.001
   actor_lr: null
@@ -29,19 +29,14 @@ loss:
   gdl_weight: 1.0
   adversarial: true
   adversarial_weight: 0.0001
-  kl_weight: 0.0001
-  feature_matching_weight: 0.0
   margin: 0.3
   margin_skips_generator: false
   reduction: mean
   step_weighting: uniform
-  input_action_noise: 0.2
-  input_action_noise_share: 0.1
-  input_action_noise_on: model
+  input_action_noise: 0.0
   separate_gradients: false
   actor_through_generator: false
   discriminator_lr: null
-  discriminator_kind: window
   discriminator:
     widths:
     - 8
@@ -53,11 +48,6 @@ loss:
     - 3
     - 3
     - 3
-  patch_discriminator:
-    widths:
-    - 16
-    - 32
-    scales: 2
 phases:
   generator:
     iterations: 675
