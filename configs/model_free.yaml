@@ -34,7 +34,8 @@ sac:                  # algorithm=sac only (lr, gamma and grad_clip above are sh
   batch_size: 64      # transitions per SAC update
   updates_per_batch: 256   # SAC updates after each batch of frames_per_batch real steps (0.25 per real step)
   tau: 0.005          # the target critics' soft update per SAC update
-  alpha_init: 1.0     # the entropy temperature's start; it is learned toward -dim(action) entropy
+  alpha_init: 0.005   # the entropy temperature's start, learned toward -dim(action) entropy; on the scale of the
+                      # reward (metres a step): at torchrl's 1.0 the entropy bonus swamps it (docs/control.md)
   random_steps: 1024  # the first real steps at uniformly random actions, before the policy acts
 
 checkpoint_every: 10  # iterations between checkpoints (and one at the end)
