@@ -72,9 +72,11 @@ TOOL = "train_model_free"
 MAX_SKIPPED_PLANS = 100
 OUTPUTS = ("policy.pt", "eval.json", "episodes.csv", "results.md", "model_free_config.yaml", "training")
 #: the keys a checkpoint was trained with: a resume must keep them (real_steps and eval.* may change)
-TRAINING_KEYS = ("algorithm", "seed", "image_size", "frames_per_batch", "ppo_epochs", "minibatch", "lr", "clip_epsilon",
-                 "gamma", "lmbda", "entropy_coef", "critic_coef", "grad_clip", "sac", "task")
-ALGORITHMS = ("ppo", "sac")
+TRAINING_KEYS = {"ppo": ("algorithm", "seed", "image_size", "frames_per_batch", "lr", "gamma", "grad_clip", "task",
+                         "ppo_epochs", "minibatch", "clip_epsilon", "lmbda", "entropy_coef", "critic_coef"),
+                 "sac": ("algorithm", "seed", "image_size", "frames_per_batch", "lr", "gamma", "grad_clip", "task",
+                         "sac")}
+ALGORITHMS = tuple(TRAINING_KEYS)
 #: what SAC's replay buffer keeps of a real step: the observations, the action, and what followed it
 TRANSITION_KEYS = ("frame", "flow", "goal", "action", ("next", "frame"), ("next", "flow"), ("next", "goal"),
                    ("next", "reward"), ("next", "done"), ("next", "terminated"))
@@ -177,13 +179,15 @@ def train_model_free(cfg: DictConfig) -> dict:
 
     # 2. Resume from the newest checkpoint, or claim `out` and start.
     resolved = resolve(cfg)
-    trained_with = {k: resolved[k] for k in TRAINING_KEYS}
+    keys = TRAINING_KEYS[cfg.algorithm]
+    trained_with = {k: resolved[k] for k in keys}
     ckpt_dir = out / "training" / "checkpoints"
     found = load_latest_checkpoint(ckpt_dir)
     start, iteration, episodes, next_index, rng = 0, 0, 0, 0, None
     if found is not None:
         state, path = found
-        check_same_training(state["trained_with"], trained_with, TRAINING_KEYS, path)
+        saved = {"algorithm": "ppo", **state["trained_with"]}  # checkpoints from before SAC record no algorithm
+        check_same_training(saved, trained_with, keys, path)
         policy.load_state_dict(state["policy"])
         if sac:  # the critics (SACLoss holds its own copies), their targets, the temperature; the replay buffer
             loss_module.load_state_dict(state["loss"])

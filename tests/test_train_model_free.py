@@ -169,6 +169,16 @@ def test_two_half_runs_give_the_weights_of_one_and_a_finished_run_only_re_evalua
 
     with pytest.raises(ConfigError, match=r"config lr=0.001: .* was trained with lr=0.0003"):
         recipe.train_model_free(_config(*args, "lr=1e-3"))
+    with pytest.raises(ConfigError, match=r"config algorithm='sac': .* was trained with algorithm='ppo'"):
+        recipe.train_model_free(_config(*args, "algorithm=sac"))
+    report = recipe.train_model_free(_config(*args, "sac.tau=0.5"))  # SAC's keys do not shape a PPO run
+    assert report["real_env_steps"] == 200 and _outcome(out) == _outcome(whole_run[0])
+    from acvg_rl.training.checkpoint import load_latest_checkpoint, save_named_checkpoint
+
+    state, path = load_latest_checkpoint(out / "training" / "checkpoints")
+    del state["trained_with"]["algorithm"]  # a checkpoint written before the recipe had SAC
+    save_named_checkpoint(path, state)
+    assert recipe.train_model_free(_config(*args))["real_env_steps"] == 200
     with pytest.raises(ConfigError, match=r"config real_steps=100: .* is already at real step 200"):
         recipe.train_model_free(_config(*args, "real_steps=100"))
 
