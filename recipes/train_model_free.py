@@ -72,10 +72,9 @@ TOOL = "train_model_free"
 MAX_SKIPPED_PLANS = 100
 OUTPUTS = ("policy.pt", "eval.json", "episodes.csv", "results.md", "model_free_config.yaml", "training")
 #: the keys a checkpoint was trained with: a resume must keep them (real_steps and eval.* may change)
-TRAINING_KEYS = {"ppo": ("algorithm", "seed", "image_size", "frames_per_batch", "lr", "gamma", "grad_clip", "task",
-                         "ppo_epochs", "minibatch", "clip_epsilon", "lmbda", "entropy_coef", "critic_coef"),
-                 "sac": ("algorithm", "seed", "image_size", "frames_per_batch", "lr", "gamma", "grad_clip", "task",
-                         "sac")}
+_SHARED_KEYS = ("algorithm", "seed", "image_size", "frames_per_batch", "lr", "gamma", "grad_clip", "task")
+TRAINING_KEYS = {"ppo": _SHARED_KEYS + ("ppo_epochs", "minibatch", "clip_epsilon", "lmbda", "entropy_coef", "critic_coef"),
+                 "sac": _SHARED_KEYS + ("sac",)}
 ALGORITHMS = tuple(TRAINING_KEYS)
 #: what SAC's replay buffer keeps of a real step: the observations, the action, and what followed it
 TRANSITION_KEYS = ("frame", "flow", "goal", "action", ("next", "frame"), ("next", "flow"), ("next", "goal"),
@@ -303,6 +302,17 @@ def env_box(env: TransformedEnv) -> tuple[torch.Tensor, torch.Tensor]:
     return space.low, space.high
 
 
+def gradient_step(loss_module, optimizer: torch.optim.Optimizer, losses, terms: tuple[str, ...],
+                  grad_clip: float | None) -> torch.Tensor:
+    """One optimizer step on the sum of `losses[terms]`, the gradient clipped at `grad_clip` (None: not);
+    returns the gradient norm before clipping."""
+    optimizer.zero_grad()
+    sum(losses[t] for t in terms).backward()
+    norm = clip_grad_norm_(loss_module.parameters(), grad_clip or math.inf)
+    optimizer.step()
+    return norm
+
+
 def ppo_update(batch, advantage: GAE, loss_module: ClipPPOLoss, optimizer: torch.optim.Optimizer,
                buffer: ReplayBuffer, cfg: DictConfig) -> dict[str, float]:
     """`ppo_epochs` passes over `batch` in minibatches (each pass a fresh permutation); the last pass's mean losses."""
@@ -315,11 +325,8 @@ def ppo_update(batch, advantage: GAE, loss_module: ClipPPOLoss, optimizer: torch
         sums: dict[str, float] = {}
         for _ in range(steps):
             losses = loss_module(buffer.sample())
-            total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-            optimizer.zero_grad()
-            total.backward()
-            norm = clip_grad_norm_(loss_module.parameters(), cfg.grad_clip or math.inf)
-            optimizer.step()
+            norm = gradient_step(loss_module, optimizer, losses, ("loss_objective", "loss_critic", "loss_entropy"),
+                                 cfg.grad_clip)
             for name in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction"):
                 sums[name] = sums.get(name, 0.0) + losses[name].item()
             sums["grad_norm"] = sums.get("grad_norm", 0.0) + norm.item()
@@ -334,11 +341,7 @@ def sac_update(loss_module: SACLoss, target_update: SoftUpdate, optimizer: torch
     sums: dict[str, float] = {}
     for _ in range(steps):
         losses = loss_module(buffer.sample())
-        total = losses["loss_actor"] + losses["loss_qvalue"] + losses["loss_alpha"]
-        optimizer.zero_grad()
-        total.backward()
-        norm = clip_grad_norm_(loss_module.parameters(), cfg.grad_clip or math.inf)
-        optimizer.step()
+        norm = gradient_step(loss_module, optimizer, losses, ("loss_actor", "loss_qvalue", "loss_alpha"), cfg.grad_clip)
         target_update.step()
         for name in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
             sums[name] = sums.get(name, 0.0) + losses[name].item()
@@ -461,7 +464,7 @@ def check_config(cfg: DictConfig) -> None:
         "keep_checkpoints": integer(1, 1000), "log_every": integer(1, 10_000_000),
         "eval.episodes": integer(1, 10_000), "eval.seed": integer(0, 2 ** 31 - 1),
         "algorithm": one_of(*ALGORITHMS), "sac.buffer_size": integer(1, MAX_REAL_STEPS),
-        "sac.batch_size": integer(1, MAX_FRAMES_PER_BATCH), "sac.updates_per_batch": integer(0, 10_000_000),
+        "sac.batch_size": integer(1, MAX_FRAMES_PER_BATCH), "sac.updates_per_batch": integer(1, 10_000_000),
         "sac.tau": number(0, strict=True, high=1.0), "sac.alpha_init": number(0, strict=True),
         "sac.random_steps": integer(0, MAX_REAL_STEPS),
         "logger.backend": one_of("csv", "tensorboard"),
