@@ -30,7 +30,7 @@ mpc:
   horizon: 3          # imagined steps per candidate
   candidates: 8
   top_k: 3
-  optim_steps: 2
+  optim_steps: 2      # planner iterations; 0 with priors=[actor]: no search, the actor's own action (the prior's ablation)
   temperature: 10.0   # mppi only: weights exp(temperature * return)
   warm_start: window  # window: warm up over the last K frames every step | carry: step the last decision's state once
   compile: false      # true: the generator's step through torch.compile (inductor, frozen weights): compiles at the first decisions, then decides faster

@@ -32,6 +32,9 @@ reward:               # per imagined step: GoalViewReward (pictures only) + Forw
   goal_weight: 0.5        # progress toward the goal picture (log-ratio of pooled distances)
   speed_weight: 0.5       # x the normalized forward speed: no picture says "drive"
 
+bc_weight: 0.0        # + bc_weight x the squared error to the logged action at each real context's last frame, its goal as above (offline RL's behaviour regulariser); 0: none
+imagination: true     # false: no Dreamer losses and no world model in training: behaviour cloning alone (bc_weight > 0), the no-model reference
+
 checkpoint_every: 100 # updates between checkpoints (and one at the end)
 keep_checkpoints: 3   # the newest kept in OUT/training/checkpoints
 log_every: 10         # updates between logged scalars

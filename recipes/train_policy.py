@@ -28,13 +28,14 @@ from pathlib import Path
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
 from torch.nn.utils import clip_grad_norm_
 from torchrl.objectives import DreamerActorLoss, DreamerValueLoss
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 import acvg_rl
-from acvg_rl.agents import make_policy, make_value
+from acvg_rl.agents import BehaviourCloningLoss, make_policy, make_value
 from acvg_rl.config_rules import (check_known_keys, check_same_training, BOOL, FINITE, TEXT, ConfigError, Rule,
                                   check_all, check_device, fail, integer, is_int, lookup, number, one_of, optional,
                                   resolve)
@@ -56,7 +57,9 @@ TOOL = "train_policy"
 OUTPUTS = ("policy.pt", "eval.json", "episodes.csv", "results.md", "policy_config.yaml", "training")
 #: the keys a checkpoint was trained with: a resume must keep them (steps and eval.* may change)
 TRAINING_KEYS = ("run", "seed", "batch", "horizon", "gamma", "lmbda", "actor_lr", "value_lr", "grad_clip", "context",
-                 "goal_offset", "reward")
+                 "goal_offset", "reward", "bc_weight", "imagination")
+#: what a checkpoint written before a key existed was trained with
+EARLIER_DEFAULTS = {"bc_weight": 0.0, "imagination": True}
 DEFAULT_CONTEXT = 5
 MAX_CONTEXT = 64
 MAX_GOAL_OFFSET = 1000
@@ -101,6 +104,7 @@ def train_policy(cfg: DictConfig) -> dict:
     actor_loss.set_keys(belief="goal")  # the goal travels with the start states into imagination
     actor_loss.make_value_estimator(gamma=cfg.gamma, lmbda=cfg.lmbda)
     value_loss = DreamerValueLoss(value, gamma=cfg.gamma)
+    bc_loss = BehaviourCloningLoss(policy)  # the logged action at each context's last real frame, its hindsight goal
     opt_actor = torch.optim.Adam(policy.parameters(), lr=cfg.actor_lr)
     opt_value = torch.optim.Adam(value.parameters(), lr=cfg.value_lr)
 
@@ -112,7 +116,7 @@ def train_policy(cfg: DictConfig) -> dict:
     start = 0
     if found is not None:
         state, path = found
-        check_same_training(state["trained_with"], trained_with, TRAINING_KEYS, path)
+        check_same_training(EARLIER_DEFAULTS | state["trained_with"], trained_with, TRAINING_KEYS, path)
         policy.load_state_dict(state["policy"])
         value.load_state_dict(state["value"])
         opt_actor.load_state_dict(state["opt_actor"])
@@ -139,27 +143,35 @@ def train_policy(cfg: DictConfig) -> dict:
     bar = tqdm(range(start, cfg.steps), initial=start, total=cfg.steps, desc="policy", disable=not cfg.progress)
     for step in bar:
         starts = contexts(cfg.batch).rename_key_("context", "state").to(device)  # real windows + hindsight goals
-        actor_out, imagined = actor_loss(starts)
+        loss, scalars = torch.zeros((), device=device), {}
+        if cfg.imagination:
+            actor_out, imagined = actor_loss(starts)
+            loss = loss + actor_out["loss_actor"]
+            scalars |= {"loss_actor": actor_out["loss_actor"].item(),
+                        "imagined_reward": imagined.get(("next", "reward")).mean().item()}
+        if cfg.bc_weight > 0:
+            bc_out = bc_loss(logged_steps(starts))
+            loss = loss + cfg.bc_weight * bc_out["loss_bc"]
+            scalars["loss_bc"] = bc_out["loss_bc"].item()
         opt_actor.zero_grad()
-        actor_out["loss_actor"].backward()
-        actor_norm = clip_grad_norm_(policy.parameters(), cfg.grad_clip or math.inf)
+        loss.backward()
+        scalars["grad_norm_actor"] = clip_grad_norm_(policy.parameters(), cfg.grad_clip or math.inf).item()
         opt_actor.step()
-        value_out, _ = value_loss(imagined)
-        opt_value.zero_grad()
-        value_out["loss_value"].backward()
-        value_norm = clip_grad_norm_(value.parameters(), cfg.grad_clip or math.inf)
-        opt_value.step()
-        scalars = {"loss_actor": actor_out["loss_actor"].item(), "loss_value": value_out["loss_value"].item(),
-                   "imagined_reward": imagined.get(("next", "reward")).mean().item(),
-                   "grad_norm_actor": actor_norm.item(), "grad_norm_value": value_norm.item()}
+        if cfg.imagination:
+            value_out, _ = value_loss(imagined)
+            opt_value.zero_grad()
+            value_out["loss_value"].backward()
+            value_norm = clip_grad_norm_(value.parameters(), cfg.grad_clip or math.inf)
+            opt_value.step()
+            scalars |= {"loss_value": value_out["loss_value"].item(), "grad_norm_value": value_norm.item()}
         if not all(map(math.isfinite, scalars.values())):
             raise TrainingDiverged(f"training diverged at step {step + 1}: {scalars}; lower actor_lr/value_lr or set "
                                f"grad_clip (the newest checkpoint is in {ckpt_dir})")
         if (step + 1) % cfg.log_every == 0 or step + 1 == cfg.steps:
             for name, v in scalars.items():
                 logger.log_scalar(name, v, step=step + 1)
-            bar.set_postfix(actor=f"{scalars['loss_actor']:.3g}", value=f"{scalars['loss_value']:.3g}",
-                            reward=f"{scalars['imagined_reward']:.3g}")
+            bar.set_postfix({k.removeprefix("loss_").replace("imagined_", ""): f"{v:.3g}" for k, v in scalars.items()
+                             if not k.startswith("grad_norm")})
         if (step + 1) % cfg.checkpoint_every == 0 or step + 1 == cfg.steps:
             checkpoint(step + 1)
     bar.close()
@@ -178,7 +190,8 @@ def train_policy(cfg: DictConfig) -> dict:
     # 6. Results: written into a staging folder, then moved into `out` (only over files this tool wrote).
     low, high = env.action_spec.space.low, env.action_spec.space.high
     report = {"run": str(cfg.run), "dataset": str(dataset), "world_model_real_frames": real_frames,
-              "steps": cfg.steps, "imagined_steps": cfg.steps * cfg.batch * cfg.horizon, "context": context,
+              "steps": cfg.steps, "imagined_steps": cfg.steps * cfg.batch * cfg.horizon * bool(cfg.imagination),
+              "context": context,
               "task": cfg.task.id, "seeds": seeds, "summary": summary, "config": resolved}
     folder = OutputFolder.claim(out, TOOL, outputs=OUTPUTS)
     convention = model.action_convention  # what the real env needs to speak the policy's actions (load_policy)
@@ -200,6 +213,14 @@ def train_policy(cfg: DictConfig) -> dict:
     return report
 
 
+def logged_steps(starts: TensorDict) -> TensorDict:
+    """What behaviour cloning reads from the real windows: the last context frame x_(K-1), its flow, the hindsight
+    goal, and the action the log took there, a_(K-1) (the policy's observation on the real env and its action)."""
+    last = starts.get("state")[:, -1]
+    return TensorDict({"frame": last.get("frame"), "flow": last.get("flow"), "goal": starts.get("goal"),
+                       "logged_action": last.get("action")}, batch_size=starts.batch_size)
+
+
 def run_context(run: str | Path) -> int:
     """K of the run's own training (`context` in its config.yaml) when it is a plain integer, else 5."""
     run = Path(run)
@@ -211,19 +232,28 @@ def run_context(run: str | Path) -> int:
 def format_results(report: dict) -> list[str]:
     """results.md: what the policy was trained on and how it did on the real env."""
     cfg, s = report["config"], report["summary"]
+    goals = f"hindsight goals {cfg['goal_offset'][0]}..{cfg['goal_offset'][1]} steps ahead"
+    bc = (f"behaviour cloning of the logged actions (weight {cfg['bc_weight']}, the context's last frame, {goals})"
+          if cfg.get("bc_weight", 0) > 0 else "")
+    if cfg.get("imagination", True):
+        how = (f"{report['steps']} updates of {cfg['batch']} imagined trajectories x {cfg['horizon']} steps "
+               f"({report['imagined_steps']} imagined steps) from K={report['context']} real frames, {goals}; "
+               f"torchrl's DreamerActorLoss and DreamerValueLoss (gamma {cfg['gamma']}, lambda {cfg['lmbda']})"
+               + (f", plus {bc}" if bc else "") + ".")
+        title, row = "# A policy trained in imagination", "policy (imagination)"
+    else:
+        how = f"{report['steps']} updates of {cfg['batch']} real contexts: {bc} alone, no imagination."
+        title, row = "# A policy cloned from the world model's data (no imagination)", "policy (behaviour cloning)"
     return [
-        "# A policy trained in imagination", "",
+        title, "",
         f"World model {report['run']}, trained on {report['world_model_real_frames']} real env frames (the train "
         f"split of {report['dataset']}): the only real-env data behind this policy.",
-        f"Policy: {report['steps']} updates of {cfg['batch']} imagined trajectories x {cfg['horizon']} steps "
-        f"({report['imagined_steps']} imagined steps) from K={report['context']} real frames, hindsight goals "
-        f"{cfg['goal_offset'][0]}..{cfg['goal_offset'][1]} steps ahead; torchrl's DreamerActorLoss and "
-        f"DreamerValueLoss (gamma {cfg['gamma']}, lambda {cfg['lmbda']}).",
+        f"Policy: {how}",
         f"Real env: {s['episodes']} episodes of {report['task']} (reset seeds {report['seeds'][0]}.."
         f"{report['seeds'][-1]}, odd: floor plans never used in training), budget {cfg['task']['max_steps']} steps. "
         f"Rates with 95% Wilson intervals.", "",
         *SUMMARY_HEADER,
-        summary_row("policy (imagination)", s),
+        summary_row(row, s),
     ]
 
 
@@ -231,7 +261,8 @@ def check_config(cfg: DictConfig) -> None:
     """Refuse a config this recipe cannot run with (a ConfigError of one line), before anything is built."""
     c = resolve(cfg)
     known = {"run", "out", "seed", "device", "num_threads", "progress", "steps", "batch", "horizon", "gamma", "lmbda",
-             "actor_lr", "value_lr", "grad_clip", "context", "goal_offset", "reward", "checkpoint_every",
+             "actor_lr", "value_lr", "grad_clip", "context", "goal_offset", "reward", "bc_weight", "imagination",
+             "checkpoint_every",
              "keep_checkpoints", "log_every", "eval", "task", "logger"}
     check_known_keys(c, known, CONFIG_FILE)
     for section, keys in (("reward", {"clearance_weight", "goal_weight", "speed_weight"}),
@@ -245,11 +276,15 @@ def check_config(cfg: DictConfig) -> None:
         "lmbda": number(0, strict=False, high=1.0), "actor_lr": lr, "value_lr": lr,
         "grad_clip": optional(number(0, strict=True)), "context": optional(integer(1, MAX_CONTEXT)),
         "reward.clearance_weight": number(0, strict=False), "reward.goal_weight": number(0, strict=False),
-        "reward.speed_weight": FINITE, "checkpoint_every": integer(1, 10_000_000), "keep_checkpoints": integer(1, 1000),
+        "reward.speed_weight": FINITE, "bc_weight": number(0, strict=False), "imagination": BOOL,
+        "checkpoint_every": integer(1, 10_000_000), "keep_checkpoints": integer(1, 1000),
         "log_every": integer(1, 10_000_000), "eval.episodes": integer(1, 10_000), "eval.seed": integer(0, 2 ** 31 - 1),
         "logger.backend": one_of("csv", "tensorboard"),
     }, CONFIG_FILE)
     check_device(c)
+    if not c["imagination"] and c["bc_weight"] == 0:
+        raise fail("imagination", False, "true, or bc_weight > 0 (without imagination behaviour cloning is all "
+                                         "that trains the policy)")
     if c["batch"] * c["horizon"] > MAX_IMAGINED_FRAMES:
         raise ConfigError(f"config batch={c['batch']} x horizon={c['horizon']}: {c['batch'] * c['horizon']} imagined "
                           f"frames per update, expected at most {MAX_IMAGINED_FRAMES}")

@@ -151,6 +151,23 @@ def test_actor_prior_with_a_zero_correction_is_the_actors_closed_loop(model, buf
     torch.testing.assert_close(env.action_spec.space.high, width)
 
 
+def test_mpc_with_the_actor_prior_and_no_search_acts_with_the_actors_own_prediction(model):
+    real = make_model_env(make_goal_env(model.image_size, max_steps=3), model)
+    alone = MPCPolicy(model, "cem", context=3, horizon=2, candidates=4, top_k=2, optim_steps=0, prior="actor")
+    real.append_transform(alone.primer())
+    out = real.rollout(3, alone)
+    x0 = out["frame"][0]
+    histories = [(x0.expand(3, *x0.shape), torch.zeros(2, 2))]  # the first decision: the first frame, at rest
+    histories += [(out["mpc", "frames"][t], out["mpc", "actions"][t]) for t in (1, 2)]
+    for t, (frames, actions) in enumerate(histories):  # the actor's a~_t, warmed up on the real frames before x_t
+        state = alone._state(frames, actions, out["frame"][t], out["goal"][t])
+        expected = alone.action_spec.project(state["action_pred"])
+        torch.testing.assert_close(out["action"][t], expected)
+    assert out["action"].std(0).abs().sum() > 0  # it follows what the frames show, not one fixed action
+    with pytest.raises(ValueError, match="optim_steps must be >= 1, or 0 with prior='actor'"):
+        MPCPolicy(model, "cem", optim_steps=0)
+
+
 def test_mpc_policy_carries_its_history_and_collector_resets_clear_it(model):
     real = make_model_env(make_goal_env(model.image_size, max_steps=3), model)
     mpc = MPCPolicy(model, "cem", context=3, horizon=2, candidates=4, top_k=2, optim_steps=1)

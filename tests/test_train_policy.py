@@ -15,13 +15,15 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
 from torchrl.data import Bounded
 
 import acvg_rl
-from acvg_rl.agents import PolicyFileError, load_policy, make_policy
+from acvg_rl.agents import BehaviourCloningLoss, PolicyFileError, load_policy, make_policy
 from acvg_rl.config_rules import ConfigError
 from acvg_rl.control import control_seeds, make_goal_env
 from acvg_rl.data.dataset import read_metadata
+from acvg_rl.training.checkpoint import load_latest_checkpoint, save_checkpoint
 from acvg_rl.yaml_file import read_yaml_file
 
 from recipe_outputs import outcome as _outcome, steps_logged as _steps_logged, weights as _weights
@@ -169,7 +171,64 @@ def test_a_bad_policy_file_is_one_line(policy_run, world_model_run, tmp_path):
         assert str(path.name) in str(e.value) and "\n" not in str(e.value), (name, str(e.value))
 
 
+def test_behaviour_cloning_reads_the_last_context_frame_its_goal_and_the_action_the_log_took_there(recipe):
+    torch.manual_seed(0)
+    context = TensorDict({"frame": torch.randn(2, 3, 3, 8, 8), "flow": torch.randn(2, 3, 3, 8, 8),
+                          "action": torch.randn(2, 3, 2)}, batch_size=[2, 3])
+    starts = TensorDict({"state": context, "goal": torch.randn(2, 3, 8, 8)}, batch_size=[2])
+    logged = recipe.logged_steps(starts)
+    for key, want in (("frame", context["frame"][:, -1]), ("flow", context["flow"][:, -1]),
+                      ("goal", starts["goal"]), ("logged_action", context["action"][:, -1])):
+        assert torch.equal(logged[key], want), key
+    policy = make_policy(8, Bounded(-torch.ones(2), torch.ones(2), shape=(2,)))
+    loss = BehaviourCloningLoss(policy)
+    acted = policy(logged.clone())["action"]
+    expected = ((acted - logged["logged_action"]) ** 2).mean()  # by hand: mean over batch and action dims
+    torch.testing.assert_close(loss(logged)["loss_bc"], expected)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    for _ in range(30):
+        optimizer.zero_grad()
+        loss(logged)["loss_bc"].backward()
+        optimizer.step()
+    assert loss(logged)["loss_bc"] < 0.2 * expected  # it moves the policy's actions onto the logged ones
+
+
+def test_behaviour_cloning_alone_trains_the_policy_without_imagination_or_value(world_model_run, recipe, tmp_path):
+    out = tmp_path / "bc"
+    report = recipe.train_policy(_config(f"run={world_model_run}", f"out={out}", *TINY, "imagination=false",
+                                         "bc_weight=1.0"))
+    assert _steps_logged(out, "loss_bc") == [1, 2, 3, 4]
+    logs = out / "training" / "logs" / "scalars"
+    assert not (logs / "loss_actor.csv").exists() and not (logs / "loss_value.csv").exists()
+    assert report["imagined_steps"] == 0 and "behaviour cloning" in (out / "results.md").read_text()
+    checkpoints = sorted((out / "training" / "checkpoints").glob("ckpt_*.pt"))
+    first, last = (torch.load(p, weights_only=True) for p in (checkpoints[0], checkpoints[-1]))
+    assert all(  # the value is never updated: as at the first checkpointtorch.equal(v, first["value"][k]) for k, v in last["value"].items())
+    assert any(not torch.equal(v, first["policy"][k]) for k, v in last["policy"].items())
+    both = tmp_path / "both"  # with imagination, the Dreamer terms and the cloning term each train it
+    recipe.train_policy(_config(f"run={world_model_run}", f"out={both}", *TINY, "bc_weight=1.0"))
+    for name in ("loss_bc", "loss_actor", "loss_value"):
+        assert _steps_logged(both, name) == [1, 2, 3, 4], name
+
+
+def test_a_policy_checkpoint_from_before_behaviour_cloning_resumes_as_trained(world_model_run, recipe, tmp_path):
+    out = tmp_path / "earlier"
+    args = [f"run={world_model_run}", f"out={out}", *TINY]
+    recipe.train_policy(_config(*args, "steps=2"))
+    ckpt_dir = out / "training" / "checkpoints"
+    state, path = load_latest_checkpoint(ckpt_dir)
+    for key in ("bc_weight", "imagination"):  # what a checkpoint written before those keys holds
+        del state["trained_with"][key]
+    save_checkpoint(ckpt_dir, state)
+    report = recipe.train_policy(_config(*args))  # resumes: the earlier training had no cloning, with imagination
+    assert report["steps"] == 4 and _steps_logged(out, "loss_actor") == [1, 2, 3, 4]
+    with pytest.raises(ConfigError, match=r"config bc_weight=0.5: .* was trained with bc_weight=0.0"):
+        recipe.train_policy(_config(*args, "steps=6", "bc_weight=0.5"))
+
+
 @pytest.mark.parametrize("overrides, message", [
+    (["imagination=false"], "config imagination=False: expected true, or bc_weight > 0"),
+    (["bc_weight=-1"], "config bc_weight=-1: expected a number >= 0"),
     (["batch=0"], "config batch=0: expected an integer in [1, 4096]"),
     (["goal_offset=[6,2]"], "config goal_offset=[6, 2]: expected [lo, hi], integers with 1 <= lo <= hi"),
     (["task.id=CartPole-v1"], "config task.id='CartPole-v1': expected one of acvg_rl/EgoCorridorGoal-v0"),

@@ -88,7 +88,7 @@ def _check_mpc(c: dict) -> None:
     top_k = check(c, "mpc.top_k", integer(1), CONFIG_FILE)
     if top_k > candidates:
         raise fail("mpc.top_k", top_k, f"at most mpc.candidates={candidates}")
-    check(c, "mpc.optim_steps", integer(1, MAX_OPTIM_STEPS), CONFIG_FILE)
+    optim_steps = check(c, "mpc.optim_steps", integer(0, MAX_OPTIM_STEPS), CONFIG_FILE)
     if candidates * horizon > MAX_IMAGINED_FRAMES:
         raise ConfigError(f"config mpc.candidates={candidates} x mpc.horizon={horizon}: {candidates * horizon} "
                           f"imagined frames per planning iteration, expected at most {MAX_IMAGINED_FRAMES}")
@@ -104,6 +104,9 @@ def _check_mpc(c: dict) -> None:
     for key, rule in optional_rules.items():
         if key in mpc:
             check(c, f"mpc.{key}", rule, CONFIG_FILE)
+    if optim_steps == 0 and set(mpc.get("priors", ["none"])) != {"actor"}:
+        raise fail("mpc.optim_steps", 0, "at least 1, or 0 with mpc.priors=[actor] only (no search: the actor's "
+                                         "own action)")
 
 
 def _check_score(c: dict) -> None:

@@ -46,7 +46,8 @@ class MPCPolicy(TensorDictModuleBase):
 
     The planner's reward per imagined step is the env's (`rewards`; default a `GoalViewReward` and a
     `ForwardSpeedReward`). prior="actor": the planner searches corrections to the model's actor
-    (`acvg_rl.control.planners.ActorPrior`). Set `imagine = True` to also write "imagined_frame", x~_{t+1}
+    (`acvg_rl.control.planners.ActorPrior`); with optim_steps=0 there is no search and the action is the actor's
+    own prediction for x_t (the actor alone as the controller, the prior's ablation). Set `imagine = True` to also write "imagined_frame", x~_{t+1}
     under the chosen action (for recordings).
 
     warm_start="carry" keeps the model's state in the history instead (HISTORY, "state"): each decision advances
@@ -78,6 +79,9 @@ class MPCPolicy(TensorDictModuleBase):
         if int(context) < 2:
             raise ValueError(f"context must be >= 2 (K-1 frames warm the model up, the K-th is the current one), "
                              f"got {context}")
+        if int(optim_steps) < 0 or int(optim_steps) == 0 and prior != "actor":
+            raise ValueError(f"optim_steps must be >= 1, or 0 with prior='actor' (no search: the actor's own action), "
+                             f"got optim_steps={optim_steps} with prior={prior!r}")
         if not 1 <= int(top_k) <= int(candidates):
             raise ValueError(f"need 1 <= top_k <= candidates, got top_k={top_k}, candidates={candidates}")
         self.model, self.k, self.device = planning_model(world_model, prior, compile), int(context), torch.device(device)
