@@ -32,6 +32,7 @@ reward:               # per imagined step: GoalViewReward (pictures only) + Forw
   goal_weight: 0.5        # progress toward the goal picture (log-ratio of pooled distances)
   speed_weight: 0.5       # x the normalized forward speed: no picture says "drive"
 
+observations: [frame, flow, goal]   # what the policy and value read (frame x_t, flow x_t - x_(t-1), goal picture)
 bc_weight: 0.0        # + bc_weight x the squared error to the logged action at each real context's last frame, its goal as above (offline RL's behaviour regulariser); 0: none
 imagination: true     # false: no Dreamer losses and no world model in training: behaviour cloning alone (bc_weight > 0), the no-model reference
 

@@ -36,9 +36,10 @@ from tqdm import tqdm
 
 import acvg_rl
 from acvg_rl.agents import BehaviourCloningLoss, make_policy, make_value
+from acvg_rl.agents.networks import OBSERVATION_KEYS
 from acvg_rl.config_rules import (check_known_keys, check_same_training, BOOL, FINITE, TEXT, ConfigError, Rule,
                                   check_all, check_device, fail, integer, is_int, lookup, number, one_of, optional,
-                                  resolve)
+                                  resolve, subset_of)
 from acvg_rl.control import (ForwardSpeedReward, GoalViewReward, control_seeds, make_goal_env,
                              run_episode, summarise)
 from acvg_rl.data.dataset import make_replay_buffer, read_metadata
@@ -57,9 +58,9 @@ TOOL = "train_policy"
 OUTPUTS = ("policy.pt", "eval.json", "episodes.csv", "results.md", "policy_config.yaml", "training")
 #: the keys a checkpoint was trained with: a resume must keep them (steps and eval.* may change)
 TRAINING_KEYS = ("run", "seed", "batch", "horizon", "gamma", "lmbda", "actor_lr", "value_lr", "grad_clip", "context",
-                 "goal_offset", "reward", "bc_weight", "imagination")
+                 "goal_offset", "reward", "bc_weight", "imagination", "observations")
 #: what a checkpoint written before a key existed was trained with
-EARLIER_DEFAULTS = {"bc_weight": 0.0, "imagination": True}
+EARLIER_DEFAULTS = {"bc_weight": 0.0, "imagination": True, "observations": list(OBSERVATION_KEYS)}
 DEFAULT_CONTEXT = 5
 MAX_CONTEXT = 64
 MAX_GOAL_OFFSET = 1000
@@ -98,8 +99,9 @@ def train_policy(cfg: DictConfig) -> dict:
     env = ImaginationEnv(model, context_source=contexts, reward=rewards, differentiable=True)
 
     # 2. The policy and value (read "frame", "flow", "goal"), torchrl's Dreamer losses and their optimizers.
-    policy = make_policy(model.image_size, env.action_spec).to(device)
-    value = make_value(model.image_size).to(device)
+    keys = tuple(cfg.observations)
+    policy = make_policy(model.image_size, env.action_spec, keys=keys).to(device)
+    value = make_value(model.image_size, keys=keys).to(device)
     actor_loss = DreamerActorLoss(policy, value, env, imagination_horizon=cfg.horizon)
     actor_loss.set_keys(belief="goal")  # the goal travels with the start states into imagination
     actor_loss.make_value_estimator(gamma=cfg.gamma, lmbda=cfg.lmbda)
@@ -262,7 +264,7 @@ def check_config(cfg: DictConfig) -> None:
     c = resolve(cfg)
     known = {"run", "out", "seed", "device", "num_threads", "progress", "steps", "batch", "horizon", "gamma", "lmbda",
              "actor_lr", "value_lr", "grad_clip", "context", "goal_offset", "reward", "bc_weight", "imagination",
-             "checkpoint_every",
+             "observations", "checkpoint_every",
              "keep_checkpoints", "log_every", "eval", "task", "logger"}
     check_known_keys(c, known, CONFIG_FILE)
     for section, keys in (("reward", {"clearance_weight", "goal_weight", "speed_weight"}),
@@ -277,11 +279,13 @@ def check_config(cfg: DictConfig) -> None:
         "grad_clip": optional(number(0, strict=True)), "context": optional(integer(1, MAX_CONTEXT)),
         "reward.clearance_weight": number(0, strict=False), "reward.goal_weight": number(0, strict=False),
         "reward.speed_weight": FINITE, "bc_weight": number(0, strict=False), "imagination": BOOL,
-        "checkpoint_every": integer(1, 10_000_000), "keep_checkpoints": integer(1, 1000),
+        "observations": subset_of(OBSERVATION_KEYS), "checkpoint_every": integer(1, 10_000_000), "keep_checkpoints": integer(1, 1000),
         "log_every": integer(1, 10_000_000), "eval.episodes": integer(1, 10_000), "eval.seed": integer(0, 2 ** 31 - 1),
         "logger.backend": one_of("csv", "tensorboard"),
     }, CONFIG_FILE)
     check_device(c)
+    if not c["observations"]:
+        raise fail("observations", [], f"at least one of {', '.join(OBSERVATION_KEYS)}")
     if not c["imagination"] and c["bc_weight"] == 0:
         raise fail("imagination", False, "true, or bc_weight > 0 (without imagination behaviour cloning is all "
                                          "that trains the policy)")

@@ -196,14 +196,16 @@ def test_behaviour_cloning_reads_the_last_context_frame_its_goal_and_the_action_
 def test_behaviour_cloning_alone_trains_the_policy_without_imagination_or_value(world_model_run, recipe, tmp_path):
     out = tmp_path / "bc"
     report = recipe.train_policy(_config(f"run={world_model_run}", f"out={out}", *TINY, "imagination=false",
-                                         "bc_weight=1.0"))
+                                         "bc_weight=1.0", "observations=[frame,goal]"))
+    assert load_policy(out / "policy.pt").policy.in_keys == ["frame", "goal"]  # no flow: what it was trained on
     assert _steps_logged(out, "loss_bc") == [1, 2, 3, 4]
     logs = out / "training" / "logs" / "scalars"
     assert not (logs / "loss_actor.csv").exists() and not (logs / "loss_value.csv").exists()
     assert report["imagined_steps"] == 0 and "behaviour cloning" in (out / "results.md").read_text()
     checkpoints = sorted((out / "training" / "checkpoints").glob("ckpt_*.pt"))
     first, last = (torch.load(p, weights_only=True) for p in (checkpoints[0], checkpoints[-1]))
-    assert all(  # the value is never updated: as at the first checkpointtorch.equal(v, first["value"][k]) for k, v in last["value"].items())
+    # the value is never updated: as at the first checkpoint
+    assert all(torch.equal(v, first["value"][k]) for k, v in last["value"].items())
     assert any(not torch.equal(v, first["policy"][k]) for k, v in last["policy"].items())
     both = tmp_path / "both"  # with imagination, the Dreamer terms and the cloning term each train it
     recipe.train_policy(_config(f"run={world_model_run}", f"out={both}", *TINY, "bc_weight=1.0"))
@@ -228,6 +230,8 @@ def test_a_policy_checkpoint_from_before_behaviour_cloning_resumes_as_trained(wo
 
 @pytest.mark.parametrize("overrides, message", [
     (["imagination=false"], "config imagination=False: expected true, or bc_weight > 0"),
+    (["observations=[]"], "config observations=[]: expected at least one of frame, flow, goal"),
+    (["observations=[frame,depth]"], "config observations=['frame', 'depth']: expected a list of frame, flow, goal"),
     (["bc_weight=-1"], "config bc_weight=-1: expected a number >= 0"),
     (["batch=0"], "config batch=0: expected an integer in [1, 4096]"),
     (["goal_offset=[6,2]"], "config goal_offset=[6, 2]: expected [lo, hi], integers with 1 <= lo <= hi"),
