@@ -8,7 +8,8 @@ Every update draws `batch` real context windows (K frames) from the data the wor
 with a hindsight goal (a real frame lo..hi steps later), imagines `horizon` steps with the policy inside an
 ImaginationEnv (differentiable), and applies torchrl's DreamerActorLoss (the policy climbs the lambda-return
 through the imagined frames) and DreamerValueLoss (the value regresses it). Rewards: GoalViewReward (pictures
-only) + ForwardSpeedReward. The policy then drives `eval.episodes` seeded episodes of the real goal task
+only) + ForwardSpeedReward. bc_weight > 0 adds behaviour cloning of the action the log took at each context's last
+frame (BehaviourCloningLoss); imagination=false trains by cloning alone, the no-model reference. The policy then drives `eval.episodes` seeded episodes of the real goal task
 through make_model_env (odd reset seeds: floor plans never in any training data). The only real-env data
 behind the policy is the world model's training split; its size is in the report.
 
@@ -98,7 +99,8 @@ def train_policy(cfg: DictConfig) -> dict:
                ForwardSpeedReward(weight=cfg.reward.speed_weight)]
     env = ImaginationEnv(model, context_source=contexts, reward=rewards, differentiable=True)
 
-    # 2. The policy and value (read "frame", "flow", "goal"), torchrl's Dreamer losses and their optimizers.
+    # 2. The policy and value (read `observations`: "frame", "flow", "goal" by default), torchrl's Dreamer losses,
+    # behaviour cloning, and their optimizers.
     keys = tuple(cfg.observations)
     policy = make_policy(model.image_size, env.action_spec, keys=keys).to(device)
     value = make_value(model.image_size, keys=keys).to(device)
