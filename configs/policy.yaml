@@ -34,7 +34,7 @@ reward:               # per imagined step: GoalViewReward (pictures only) + Forw
 
 observations: [frame, flow, goal]   # what the policy and value read (frame x_t, flow x_t - x_(t-1), goal picture)
 bc_weight: 0.0        # + bc_weight x the squared error to the logged action at each real context's last frame, its goal as above (offline RL's behaviour regulariser); 0: none
-imagination: true     # false: no Dreamer losses and no world model in training: behaviour cloning alone (bc_weight > 0), the no-model reference
+imagination: true     # false: no Dreamer losses, nothing imagined: behaviour cloning alone (bc_weight > 0), the no-model reference
 
 checkpoint_every: 100 # updates between checkpoints (and one at the end)
 keep_checkpoints: 3   # the newest kept in OUT/training/checkpoints

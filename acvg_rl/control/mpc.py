@@ -92,6 +92,7 @@ class MPCPolicy(TensorDictModuleBase):
         self.planner = make_planner(planner, self.imagination, horizon, candidates, top_k, optim_steps,
                                     temperature, prior=prior)
         self.prior = prior
+        self.search = int(optim_steps) > 0  # 0 (with the actor prior): the actor's action, no planner call
         self.has_goal = self.imagination.has_goal
         self.imagine = False
         self.in_keys = ["frame", *(["goal"] if self.has_goal else []), *self._history_keys()]
@@ -140,8 +141,10 @@ class MPCPolicy(TensorDictModuleBase):
             state = self._carried_state(history.get("state").to(self.device), frames, actions, frame, goal, fresh)
         else:
             state = self._state(frames, actions, frame, goal)
-        planned = self.planner(state.clone())
-        action = planned.get("action")
+        if self.search:
+            action = self.planner(state.clone()).get("action")
+        else:  # the prior's own action: a zero correction, without building the planner's candidates
+            action = torch.zeros_like(state.get(prior_key(self.imagination)))
         if self.prior == "actor":
             action = self.imagination.action_spec.project(action + state.get(prior_key(self.imagination)))
         if self.imagine:
